@@ -1,0 +1,141 @@
+"""The controller's rollout model (paper Sec. III-B) as small scalar functions.
+
+Every function takes and returns scalars or tuples of scalars, so that the same source
+compiles with Numba for the CPU (`njit`) and, unchanged, for CUDA device code. The vehicle
+enters as the packed float64 vector `P` of `VehicleParams.as_array()`; `P_*` name its slots.
+
+State x = (px, py, pz, qw, qx, qy, qz, vx, vy, vz, wx, wy, wz): ENU world, FLU body,
+unit quaternion scalar first (body→world), velocity in world, rates in body.
+"""
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+# Slots of the packed parameter vector (VehicleParams.as_array()).
+P_MASS, P_ARM, P_CTF, P_JX, P_JY, P_JZ, P_TMIN, P_TMAX, P_G = range(9)
+P_GINV = 9  # 16 entries, Γ⁻¹ row-major
+P_GAMMA = 25  # 16 entries, Γ row-major
+P_SIZE = 41
+
+_jit = njit(cache=True, fastmath=False, inline="always")
+
+
+@_jit
+def rotate_ez(qw, qx, qy, qz):
+    """Third column of R(q): the body z axis in the world frame."""
+    return (
+        2.0 * (qx * qz + qw * qy),
+        2.0 * (qy * qz - qw * qx),
+        1.0 - 2.0 * (qx * qx + qy * qy),
+    )
+
+
+@_jit
+def gyroscopic(P, wx, wy, wz):
+    """ω × Jω."""
+    jx = P[P_JX] * wx
+    jy = P[P_JY] * wy
+    jz = P[P_JZ] * wz
+    return (wy * jz - wz * jy, wz * jx - wx * jz, wx * jy - wy * jx)
+
+
+@_jit
+def derivative(P, x, f, tx, ty, tz):
+    """Eq. 6: ẋ for collective thrust f [N] and body torque τ [N m]."""
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    wx, wy, wz = x[10], x[11], x[12]
+    ex, ey, ez = rotate_ez(qw, qx, qy, qz)
+    a = f / P[P_MASS]
+    gx, gy, gz = gyroscopic(P, wx, wy, wz)
+    return (
+        x[7],
+        x[8],
+        x[9],
+        0.5 * (-qx * wx - qy * wy - qz * wz),
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+        a * ex,
+        a * ey,
+        a * ez - P[P_G],
+        (tx - gx) / P[P_JX],
+        (ty - gy) / P[P_JY],
+        (tz - gz) / P[P_JZ],
+    )
+
+
+@_jit
+def axpy(x, h, k):
+    """x + h k for 13-tuples."""
+    return (
+        x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2], x[3] + h * k[3], x[4] + h * k[4],
+        x[5] + h * k[5], x[6] + h * k[6], x[7] + h * k[7], x[8] + h * k[8], x[9] + h * k[9],
+        x[10] + h * k[10], x[11] + h * k[11], x[12] + h * k[12],
+    )
+
+
+@_jit
+def rk4_step(P, x, f, tx, ty, tz, dt):
+    """One classical RK4 step of eq. 6 over dt with (f, τ) held; quaternion renormalised."""
+    k1 = derivative(P, x, f, tx, ty, tz)
+    k2 = derivative(P, axpy(x, 0.5 * dt, k1), f, tx, ty, tz)
+    k3 = derivative(P, axpy(x, 0.5 * dt, k2), f, tx, ty, tz)
+    k4 = derivative(P, axpy(x, dt, k3), f, tx, ty, tz)
+    h = dt / 6.0
+    qw = x[3] + h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    qx = x[4] + h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+    qy = x[5] + h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+    qz = x[6] + h * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
+    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return (
+        x[0] + h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        x[1] + h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        x[2] + h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        qw * n,
+        qx * n,
+        qy * n,
+        qz * n,
+        x[7] + h * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+        x[8] + h * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+        x[9] + h * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+        x[10] + h * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+        x[11] + h * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
+        x[12] + h * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]),
+    )
+
+
+@_jit
+def _clip(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@_jit
+def feasible_input(P, wx, wy, wz, f, wdx, wdy, wdz, dt):
+    """Eqs. 8–15: make u = (f, ω_d) feasible from current rates ω over the step dt.
+
+    ω̇_d = (ω_d − ω)/dt (8); τ_d = J ω̇_d + ω×Jω (9); T_d = Γ⁻¹[f, τ_d] (10);
+    T = clip(T_d, T_min, T_max) (12); [f, τ] = Γ T (13); ω̇ = J⁻¹(τ − ω×Jω) (14);
+    ω_sent = ω + ω̇ dt (15). Returns (f, τx, τy, τz, ωx, ωy, ωz, T1, T2, T3, T4).
+    """
+    gx, gy, gz = gyroscopic(P, wx, wy, wz)
+    tdx = P[P_JX] * (wdx - wx) / dt + gx
+    tdy = P[P_JY] * (wdy - wy) / dt + gy
+    tdz = P[P_JZ] * (wdz - wz) / dt + gz
+    lo = P[P_TMIN]
+    hi = P[P_TMAX]
+    g = P_GINV
+    t1 = _clip(P[g + 0] * f + P[g + 1] * tdx + P[g + 2] * tdy + P[g + 3] * tdz, lo, hi)
+    t2 = _clip(P[g + 4] * f + P[g + 5] * tdx + P[g + 6] * tdy + P[g + 7] * tdz, lo, hi)
+    t3 = _clip(P[g + 8] * f + P[g + 9] * tdx + P[g + 10] * tdy + P[g + 11] * tdz, lo, hi)
+    t4 = _clip(P[g + 12] * f + P[g + 13] * tdx + P[g + 14] * tdy + P[g + 15] * tdz, lo, hi)
+    a = P_GAMMA
+    fc = P[a + 0] * t1 + P[a + 1] * t2 + P[a + 2] * t3 + P[a + 3] * t4
+    tx = P[a + 4] * t1 + P[a + 5] * t2 + P[a + 6] * t3 + P[a + 7] * t4
+    ty = P[a + 8] * t1 + P[a + 9] * t2 + P[a + 10] * t3 + P[a + 11] * t4
+    tz = P[a + 12] * t1 + P[a + 13] * t2 + P[a + 14] * t3 + P[a + 15] * t4
+    sx = wx + (tx - gx) / P[P_JX] * dt
+    sy = wy + (ty - gy) / P[P_JY] * dt
+    sz = wz + (tz - gz) / P[P_JZ] * dt
+    return (fc, tx, ty, tz, sx, sy, sz, t1, t2, t3, t4)
