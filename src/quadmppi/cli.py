@@ -1,0 +1,132 @@
+"""The `quadmppi` command."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+CONFIGS = ("default", "paper")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line and exit status 2."""
+
+    def error(self, message: str):  # noqa: D401
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{v} must be >= 1")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} must be >= 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="quadmppi", description="MPPI control of agile quadrotors (Minařík et al., IROS 2024).")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    f = sub.add_parser("fly", help="fly one controller along a trajectory on the simulated plant")
+    f.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
+    f.add_argument("--controller", default="mppi", choices=("mppi",), help="controller (default mppi)")
+    f.add_argument("--config", default="default", choices=CONFIGS, help="MPPI configuration: tuned default or Table II")
+    f.add_argument("--loops", type=_positive_int, default=3, help="loops of the trajectory (default 3)")
+    f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
+    f.add_argument("--N", type=_positive_int, default=None, help="prediction steps (default: the config's)")
+    f.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the controller's noise")
+    f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
+    f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
+    f.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _make_controller(args):
+    from .mppi import MPPIConfig, MPPIController
+    from .vehicle import VehicleParams
+
+    cfg = MPPIConfig.paper() if args.config == "paper" else MPPIConfig()
+    changes = {k: v for k, v in (("K", args.K), ("N", args.N)) if v is not None}
+    cfg = cfg.replace(seed=args.seed, **changes)
+    return MPPIController(VehicleParams.paper_sim(), cfg)
+
+
+def cmd_fly(args) -> int:
+    from .io import write_json
+    from .reference import load_trajectory
+    from .sim import fly
+
+    traj = load_trajectory(args.trajectory)
+    ctrl = _make_controller(args)
+    log = fly(ctrl, traj, loops=args.loops, seed=args.seed, progress=not args.no_progress)
+    m = log.metrics()
+    it = m["iteration_ms"]
+    rows = [
+        ("trajectory", traj.name),
+        ("controller", f"{ctrl.name} ({args.config}, K={ctrl.config.K}, N={ctrl.config.N})"),
+        ("loops", f"{args.loops} × {traj.period:.2f} s"),
+        ("error mean ± std", f"{m['error_mean_m']:.3f} ± {m['error_std_m']:.3f} m"),
+        ("error max", f"{m['error_max_m']:.3f} m"),
+        ("iteration p50 / p99 / max", f"{it['p50']:.2f} / {it['p99']:.2f} / {it['max']:.2f} ms"),
+        ("real-time factor", f"{m['realtime_factor']:.1f}×"),
+        ("diverged", "yes" if m["diverged"] else "no"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    if args.out is not None:
+        from .plots import plot_error, plot_path_3d
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        plot_path_3d(log, args.out / f"{traj.name}_path.png")
+        plot_error(log, args.out / f"{traj.name}_error.png")
+        log.save(args.out / f"{traj.name}_log.npz")
+        print(f"wrote {args.out}/{traj.name}_path.png, {traj.name}_error.png, {traj.name}_log.npz")
+    if args.json is not None:
+        write_json(
+            args.json,
+            {
+                "trajectory": traj.name,
+                "controller": ctrl.name,
+                "config": args.config,
+                "loops": args.loops,
+                "K": ctrl.config.K,
+                "N": ctrl.config.N,
+                "error_mean_m": m["error_mean_m"],
+                "error_std_m": m["error_std_m"],
+                "error_max_m": m["error_max_m"],
+                "iteration_ms": {k: it[k] for k in ("p50", "p99", "max")},
+                "realtime_factor": m["realtime_factor"],
+                "diverged": m["diverged"],
+            },
+        )
+    return 1 if m["diverged"] else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return {"fly": cmd_fly}[args.command](args)
+    except (ValueError, OSError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        sys.stderr.write(f"quadmppi: error: {msg}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("quadmppi: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,161 @@
+"""The MPPI controller of the paper (Alg. 1 with the interpolated nominal of Sec. IV-B)."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..command import Command, check_state
+from ..model.dynamics import feasible_input
+from ..vehicle import VehicleParams
+from .config import MPPIConfig
+from .cost import pack_cost
+from .kernels import rollout_costs, weighted_update
+from .noise import iteration_key
+
+
+@dataclass(frozen=True)
+class MPPIState:
+    """What changes between iterations: the nominal sequence, its time, the last input, the key."""
+
+    nominal: np.ndarray  # (N, 4), u_j^nom applied over [t + j dt, t + (j+1) dt)
+    t: float  # s, time of nominal[0]
+    u_prev: np.ndarray  # (4,), the input applied last
+    iteration: int  # counter of the noise key
+
+
+class MPPIController:
+    """Model Predictive Path Integral control (paper Alg. 1, eqs. 1–5, 16–22).
+
+    Every `step`: re-sample the nominal at the new prediction times t + j·dt by linear
+    interpolation (Sec. IV-B), roll out K perturbed sequences through the rollout model,
+    weight them (eq. 4), update the nominal (eq. 5) and return its first input made
+    feasible (eqs. 13–15) and limited to the vehicle's thrust and rate limits.
+    """
+
+    name = "mppi"
+
+    def __init__(
+        self,
+        vehicle: VehicleParams | None = None,
+        config: MPPIConfig | None = None,
+        scene=None,
+        safe_mode: bool = False,
+    ) -> None:
+        self.vehicle = vehicle or VehicleParams.paper_sim()
+        self.config = config or MPPIConfig()
+        self.scene = scene
+        self.safe_mode = safe_mode
+        v, c = self.vehicle, self.config
+        self._P = v.as_array()
+        self._C = pack_cost(c)
+        self._std = np.sqrt(np.asarray(c.sigma, dtype=np.float64))
+        self._lo = np.array([v.thrust_min, -v.omega_xy_max, -v.omega_xy_max, -v.omega_z_max])
+        self._hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
+        self._hover = np.array([v.hover_thrust, 0.0, 0.0, 0.0])
+        self._offsets = np.arange(c.N + 1) * c.dt
+        # Work arrays reused every iteration (no allocation in the loop).
+        self._noise = np.zeros((c.K, c.N, 4))
+        self._costs = np.zeros(c.K)
+        self._weights = np.zeros(c.K)
+        self._delta = np.zeros((c.N, 4))
+        self._base = np.zeros((c.N, 4))
+        self.last_ess = float("nan")
+        self.state = self._initial_state(0.0)
+        self._warm_up()
+
+    # -- public interface -------------------------------------------------------------
+    def reset(self, state: np.ndarray | None = None, t: float = 0.0) -> None:
+        """Start again at hover input (Alg. 1 lines 1–2) with the noise key at its seed."""
+        self.state = self._initial_state(float(t))
+
+    def step(self, t: float, state: np.ndarray, trajectory) -> Command:
+        """One control period: Alg. 1 lines 4–19 at time t [s] from the state estimate."""
+        try:
+            x = check_state(state)
+        except ValueError:
+            if not self.safe_mode:
+                raise
+            return self._safe_command()
+        c = self.config
+        times = t + self._offsets
+        ref = trajectory.sample(times, mass=self.vehicle.mass)
+        ref_u = np.column_stack([ref.thrust, ref.body_rates])[: c.N]
+        nominal = self._resample(self.state, t, ref_u)
+        if c.input_cost == "absolute":
+            self._base[:] = 0.0
+        elif c.input_cost == "hover":
+            self._base[:] = self._hover
+        else:
+            self._base[:] = ref_u
+        key = iteration_key(c.seed, self.state.iteration)
+        rollout_costs(
+            self._P, self._C, x, nominal, self._base, self.state.u_prev, ref.state,
+            self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
+        )
+        self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
+        nominal += self._delta
+        np.clip(nominal, self._lo, self._hi, out=nominal)
+        cmd = self._output(x, nominal[0])
+        self.state = MPPIState(nominal, float(t), nominal[0].copy(), self.state.iteration + 1)
+        return cmd
+
+    @property
+    def costs(self) -> np.ndarray:
+        """Costs S_k of the last iteration's rollouts (copy)."""
+        return self._costs.copy()
+
+    # -- internals --------------------------------------------------------------------
+    def _initial_state(self, t: float) -> MPPIState:
+        nominal = np.tile(self._hover, (self.config.N, 1))
+        return MPPIState(nominal, t, self._hover.copy(), 0)
+
+    def _resample(self, s: MPPIState, t: float, ref_u: np.ndarray) -> np.ndarray:
+        """Linear interpolation of the nominal at t + j dt (Sec. IV-B), not a shift by one step.
+
+        Knot j of the old nominal sits at s.t + j dt; past the last knot the nominal is
+        extended by holding its last input ("hold", Alg. 1 line 20) or with the reference
+        input ("reference").
+        """
+        c = self.config
+        q = (t - s.t) / c.dt + np.arange(c.N)  # new knots in units of old knots
+        i = np.minimum(np.floor(q).astype(np.int64), c.N - 1)
+        i = np.maximum(i, 0)
+        f = np.clip(q - i, 0.0, 1.0)[:, None]
+        old = s.nominal
+        nxt = np.minimum(i + 1, c.N - 1)
+        right = old[nxt]
+        beyond = i + 1 > c.N - 1
+        if c.tail == "reference" and np.any(beyond):
+            right = right.copy()
+            right[beyond] = ref_u[beyond]
+        out = (1.0 - f) * old[i] + f * right
+        past = q >= c.N  # entirely past the old horizon
+        if np.any(past):
+            out[past] = ref_u[past] if c.tail == "reference" else old[-1]
+        return out
+
+    def _output(self, x: np.ndarray, u: np.ndarray) -> Command:
+        """The first nominal input made feasible (eqs. 13–15) and limited (Table I)."""
+        v, c = self.vehicle, self.config
+        fe = feasible_input(self._P, x[10], x[11], x[12], u[0], u[1], u[2], u[3], c.dt)
+        thrust = float(np.clip(fe[0], v.thrust_min, v.thrust_max))
+        rates = np.clip(np.array(fe[4:7]), self._lo[1:], self._hi[1:])
+        if not (np.isfinite(thrust) and np.all(np.isfinite(rates))):
+            return self._safe_command()
+        return Command(thrust, rates)
+
+    def _safe_command(self) -> Command:
+        return Command(float(self.vehicle.hover_thrust), np.zeros(3))
+
+    def _warm_up(self) -> None:
+        """Compile (or load from the cache) and run the kernels once, so the first period is fast."""
+        x = np.zeros(13)
+        x[3] = 1.0
+        ref = np.tile(x, (self.config.N + 1, 1))
+        rollout_costs(
+            self._P, self._C, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
+            self._std, self._lo, self._hi, self.config.dt, iteration_key(0, 0), self._noise, self._costs,
+        )
+        weighted_update(self._costs, self._noise, self.config.lam, self._weights, self._delta)

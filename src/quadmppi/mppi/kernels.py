@@ -1,0 +1,85 @@
+"""The CPU rollout kernel: K rollouts of eqs. 2, 6, 8–15 and their costs (eqs. 16–18), in
+one Numba function parallel over rollouts, plus the weighted update of eqs. 4–5."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ..model.dynamics import feasible_input, rk4_step
+from .cost import input_cost, tracking_cost
+from .noise import normals4
+
+
+@njit(cache=True, inline="always")
+def _clip(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@njit(cache=True, parallel=True)
+def rollout_costs(P, C, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
+    """Roll out K perturbed copies of `nominal` (N, 4) from x0 and write their costs.
+
+    u_j^k = clip(u_j^nom + σ ⊙ n_j^k, lo, hi) with n from the counter-based generator
+    (rollout 0 is the nominal itself); `noise[k, j]` receives the effective perturbation
+    u_j^k − u_j^nom. Each step makes u feasible (eqs. 8–15), advances one RK4 step of
+    eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R + ‖u_j − u_{j−1}‖²_RΔ.
+    """
+    K = costs.shape[0]
+    N = nominal.shape[0]
+    for k in prange(K):
+        x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7], x0[8], x0[9], x0[10], x0[11], x0[12])
+        p0, p1, p2, p3 = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
+        s = 0.0
+        for j in range(N):
+            if k == 0:
+                n0 = n1 = n2 = n3 = 0.0
+            else:
+                n0, n1, n2, n3 = normals4(key, k, j, N)
+            u0 = _clip(nominal[j, 0] + std[0] * n0, lo[0], hi[0])
+            u1 = _clip(nominal[j, 1] + std[1] * n1, lo[1], hi[1])
+            u2 = _clip(nominal[j, 2] + std[2] * n2, lo[2], hi[2])
+            u3 = _clip(nominal[j, 3] + std[3] * n3, lo[3], hi[3])
+            noise[k, j, 0] = u0 - nominal[j, 0]
+            noise[k, j, 1] = u1 - nominal[j, 1]
+            noise[k, j, 2] = u2 - nominal[j, 2]
+            noise[k, j, 3] = u3 - nominal[j, 3]
+            fe = feasible_input(P, x[10], x[11], x[12], u0, u1, u2, u3, dt)
+            x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
+            s += tracking_cost(C, x, ref, j + 1) + input_cost(C, u0, u1, u2, u3, base, j, p0, p1, p2, p3)
+            p0, p1, p2, p3 = u0, u1, u2, u3
+        costs[k] = s if math.isfinite(s) else 1e300
+
+
+@njit(cache=True)
+def weighted_update(costs, noise, lam, weights, delta):
+    """Eqs. 4–5: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S; delta = Σ_k ω_k δu^k.
+
+    Serial over k in a fixed order, so the sum is the same whatever the thread count.
+    Returns the effective sample size 1/Σω².
+    """
+    K, N, M = noise.shape
+    rho = costs[0]
+    for k in range(K):
+        if costs[k] < rho:
+            rho = costs[k]
+    eta = 0.0
+    for k in range(K):
+        w = math.exp(-(costs[k] - rho) / lam)
+        weights[k] = w
+        eta += w
+    ess = 0.0
+    for k in range(K):
+        weights[k] /= eta
+        ess += weights[k] * weights[k]
+    for j in range(N):
+        for m in range(M):
+            delta[j, m] = 0.0
+    for k in range(K):
+        w = weights[k]
+        if w > 0.0:
+            for j in range(N):
+                for m in range(M):
+                    delta[j, m] += w * noise[k, j, m]
+    return 1.0 / ess

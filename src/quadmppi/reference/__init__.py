@@ -1,0 +1,40 @@
+"""Reference trajectories: flat outputs p(t) to snap and ψ(t), and full reference states.
+
+`trajectories.get(name)` gives the paper's four trajectories (Fig. 5, Table III);
+`WaypointTrajectory.from_csv(path)` a smoothed CSV of timed waypoints;
+`load_trajectory(name_or_path)` either. `Trajectory.sample(times)` returns a
+`ReferenceSample` with `.state` (n, 13), `.thrust`, `.body_rates` by differential flatness.
+"""
+from __future__ import annotations
+
+import os
+
+from . import builtin as trajectories
+from .builtin import NAMES, HarmonicTrajectory
+from .flatness import flat_to_state, quat_to_rot, rot_to_quat
+from .trajectory import ReferenceSample, Trajectory
+from .waypoints import WaypointTrajectory
+
+__all__ = [
+    "NAMES",
+    "HarmonicTrajectory",
+    "ReferenceSample",
+    "Trajectory",
+    "WaypointTrajectory",
+    "flat_to_state",
+    "load_trajectory",
+    "quat_to_rot",
+    "rot_to_quat",
+    "trajectories",
+]
+
+
+def load_trajectory(name_or_path: str | os.PathLike) -> Trajectory:
+    """A built-in trajectory by name, or a waypoint CSV by a path ending in ``.csv``."""
+    if isinstance(name_or_path, str) and name_or_path in NAMES:
+        return trajectories.get(name_or_path)
+    if isinstance(name_or_path, (str, os.PathLike)) and os.fspath(name_or_path).lower().endswith(".csv"):
+        return WaypointTrajectory.from_csv(name_or_path)
+    raise ValueError(
+        f"unknown trajectory {name_or_path!r}: expected one of {', '.join(NAMES)} or a path to a .csv waypoint file"
+    )

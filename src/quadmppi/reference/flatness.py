@@ -1,0 +1,187 @@
+"""Differential flatness of the quadrotor: flat outputs → attitude, body rates, thrust.
+
+Mellinger & Kumar (2011), used by the paper (Sec. II, IV-C) to turn a reference
+position p(t) with derivatives and a heading ψ(t) into full reference states.
+With e_z = [0, 0, 1], g > 0 and the world frame ENU (gravity −g e_z):
+
+    t_v  = a + g e_z,          F = m ‖t_v‖,          z_b = t_v / ‖t_v‖
+    x_c  = [cos ψ, sin ψ, 0],  y_c = [−sin ψ, cos ψ, 0]
+    y_b  = (z_b × x_c) / ‖z_b × x_c‖,                x_b = y_b × z_b
+    R    = [x_b  y_b  z_b]     (body → world, columns are the body axes)
+
+Body rates ω = [ω_x, ω_y, ω_z] (body frame FLU). With the world-frame angular
+velocity Ω = ω_x x_b + ω_y y_b + ω_z z_b, ż_b = Ω × z_b = ω_y x_b − ω_x y_b, and
+differentiating z_b = t_v/‖t_v‖ gives ż_b = h with
+
+    h = (m / F) (j − (z_b·j) z_b),    so  ω_x = −h·y_b,  ω_y = h·x_b.
+
+ω_z follows from differentiating the heading constraint y_b·x_c = 0:
+ẏ_b = Ω × y_b = ω_x z_b − ω_z x_b and ẋ_c = ψ̇ y_c, hence
+(ω_x z_b − ω_z x_b)·x_c + ψ̇ y_b·y_c = 0, i.e.
+
+    ω_z = (ω_x (z_b·x_c) + ψ̇ (y_b·y_c)) / (x_b·x_c),
+
+exact for this construction (x_b·x_c = ‖z_b × x_c‖ > 0 away from the singularity
+z_b ∥ x_c). Quaternions are unit, scalar first [w, x, y, z], body → world.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["flat_to_state", "quat_to_rot", "rot_to_quat", "quat_continuous"]
+
+_EPS = 1e-9
+
+
+def quat_to_rot(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions q = [w, x, y, z] (..., 4).
+
+    R = I + 2w[v]× + 2[v]×² with v = [x, y, z]; maps body vectors to world vectors.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    r = np.empty(q.shape[:-1] + (3, 3))
+    r[..., 0, 0] = 1.0 - 2.0 * (yy + zz)
+    r[..., 0, 1] = 2.0 * (xy - wz)
+    r[..., 0, 2] = 2.0 * (xz + wy)
+    r[..., 1, 0] = 2.0 * (xy + wz)
+    r[..., 1, 1] = 1.0 - 2.0 * (xx + zz)
+    r[..., 1, 2] = 2.0 * (yz - wx)
+    r[..., 2, 0] = 2.0 * (xz - wy)
+    r[..., 2, 1] = 2.0 * (yz + wx)
+    r[..., 2, 2] = 1.0 - 2.0 * (xx + yy)
+    return r
+
+
+def rot_to_quat(r: np.ndarray) -> np.ndarray:
+    """Unit quaternions [w, x, y, z] (..., 4) of rotation matrices (..., 3, 3), w ≥ 0.
+
+    Shepperd's method: of 4w² = 1 + tr R, 4x² = 1 + R00 − R11 − R22,
+    4y² = 1 − R00 + R11 − R22, 4z² = 1 − R00 − R11 + R22 the largest is the pivot k and
+    q ∝ row k of the symmetric matrix
+        [[1+tr, R21−R12, R02−R20, R10−R01], [·, 1+R00−R11−R22, R01+R10, R02+R20],
+         [·, ·, 1−R00+R11−R22, R12+R21], [·, ·, ·, 1−R00−R11+R22]],
+    which stays accurate near 180° rotations. The result is normalised (tolerates a
+    slightly non-orthogonal R) and put in the hemisphere w ≥ 0.
+    """
+    r = np.asarray(r, dtype=np.float64)
+    lead = r.shape[:-2]
+    m = r.reshape(-1, 9)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = m.T
+    n = m.shape[0]
+    c = np.empty((n, 4, 4))
+    c[:, 0, 0] = 1.0 + r00 + r11 + r22
+    c[:, 1, 1] = 1.0 + r00 - r11 - r22
+    c[:, 2, 2] = 1.0 - r00 + r11 - r22
+    c[:, 3, 3] = 1.0 - r00 - r11 + r22
+    c[:, 0, 1] = c[:, 1, 0] = r21 - r12
+    c[:, 0, 2] = c[:, 2, 0] = r02 - r20
+    c[:, 0, 3] = c[:, 3, 0] = r10 - r01
+    c[:, 1, 2] = c[:, 2, 1] = r01 + r10
+    c[:, 1, 3] = c[:, 3, 1] = r02 + r20
+    c[:, 2, 3] = c[:, 3, 2] = r12 + r21
+    k = np.argmax(np.diagonal(c, axis1=1, axis2=2), axis=1)
+    q = c[np.arange(n), k]
+    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+    q *= np.where(q[:, 0] < 0.0, -1.0, 1.0)[:, None]
+    return q.reshape(lead + (4,))
+
+
+def quat_continuous(q: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so that consecutive quaternions lie in the same hemisphere.
+
+    q and −q are the same rotation; the first sample keeps its sign and each later one
+    is negated when its dot product with the (already corrected) previous one is < 0.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape[0] < 2:
+        return q
+    flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0.0
+    sign = np.cumprod(np.where(flip, -1.0, 1.0))
+    out = q.copy()
+    out[1:] *= sign[:, None]
+    return out
+
+
+def flat_to_state(
+    p: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    j: np.ndarray,
+    yaw: np.ndarray,
+    yaw_rate: np.ndarray,
+    mass: float = 1.21,
+    gravity: float = 9.81,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Attitude, body rates and collective thrust from flat outputs (see module docstring).
+
+    p, v, a, j: (n, 3) position [m] and its derivatives (world ENU); yaw ψ, yaw_rate ψ̇:
+    (n,) [rad, rad/s]. p and v do not enter the result (attitude and inputs of a
+    quadrotor depend only on a, j, ψ, ψ̇); they are accepted so that one flat-output
+    tuple can be passed through. Returns q (n, 4) unit quaternions, sign-continuous
+    along the samples with the first in w ≥ 0; ω (n, 3) body rates [rad/s, body FLU];
+    F (n,) collective thrust [N].
+
+    Evaluated component-wise for speed, using y_b ⟂ z_b, x_b (so h·y_b = j·y_b/‖t_v‖,
+    h·x_b = j·x_b/‖t_v‖) and, with z' = R_z(−ψ) z_b, ‖z_b × x_c‖ = x_b·x_c = ρ =
+    √(z'_y² + z'_z²), z_b·x_c = z'_x, y_b·y_c = z_b,z/ρ. The quaternion of R = [x_b y_b z_b]
+    is formed in closed form: y_b ⟂ x_c is exactly the factorisation
+    R = R_z(ψ) R_x(φ) R_y(θ) with θ = atan2(z'_x, ρ), φ = atan2(−z'_y, z'_z), so
+    q = q_z(ψ) ⊗ q_x(φ) ⊗ q_y(θ) (equal, up to sign, to `rot_to_quat(R)`).
+
+    Raises ValueError at a singular sample: zero thrust (a = −g e_z, attitude
+    undefined) or thrust axis parallel to the heading x_c (yaw undefined).
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    j = np.asarray(j, dtype=np.float64).reshape(-1, 3)
+    yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
+    yaw_rate = np.asarray(yaw_rate, dtype=np.float64).reshape(-1)
+    n = a.shape[0]
+    if j.shape[0] != n or yaw.shape[0] != n or yaw_rate.shape[0] != n:
+        raise ValueError(
+            f"flat_to_state: a {a.shape}, j {j.shape}, yaw {yaw.shape}, yaw_rate {yaw_rate.shape}: "
+            "need (n,3), (n,3), (n,), (n,) with the same n"
+        )
+    tz = a[:, 2] + gravity
+    tn = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + tz * tz)  # ‖a + g e_z‖ = F/m
+    if n and tn.min() < _EPS:
+        raise ValueError(f"flat_to_state: sample {int(np.argmin(tn))} has zero thrust (a = -g e_z): attitude undefined")
+    zx, zy, zz = a[:, 0] / tn, a[:, 1] / tn, tz / tn
+    c, s = np.cos(yaw), np.sin(yaw)
+    zpx = c * zx + s * zy  # z' = R_z(−ψ) z_b;  z'_z = zz
+    zpy = c * zy - s * zx
+    rho = np.sqrt(zpy * zpy + zz * zz)
+    if n and rho.min() < _EPS:
+        raise ValueError(
+            f"flat_to_state: sample {int(np.argmin(rho))} has thrust axis parallel to the heading: yaw undefined"
+        )
+    # y_b = (z_b × x_c)/ρ,  x_b = y_b × z_b
+    ybx, yby, ybz = -zz * s / rho, zz * c / rho, -zpy / rho
+    xbx = yby * zz - ybz * zy
+    xby = ybz * zx - ybx * zz
+    xbz = ybx * zy - yby * zx
+
+    jx, jy, jz = j[:, 0], j[:, 1], j[:, 2]
+    omega = np.empty((n, 3))
+    wx = -(jx * ybx + jy * yby + jz * ybz) / tn
+    omega[:, 0] = wx
+    omega[:, 1] = (jx * xbx + jy * xby + jz * xbz) / tn
+    omega[:, 2] = (wx * zpx + yaw_rate * zz / rho) / rho
+
+    half_phi = 0.5 * np.arctan2(-zpy, zz)
+    half_theta = 0.5 * np.arctan2(zpx, rho)
+    c1, s1 = np.cos(half_phi), np.sin(half_phi)
+    c2, s2 = np.cos(half_theta), np.sin(half_theta)
+    c3, s3 = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
+    tw, tx, ty, tq = c1 * c2, s1 * c2, c1 * s2, s1 * s2  # q_x(φ) ⊗ q_y(θ)
+    q = np.empty((n, 4))
+    q[:, 0] = c3 * tw - s3 * tq
+    q[:, 1] = c3 * tx - s3 * ty
+    q[:, 2] = c3 * ty + s3 * tx
+    q[:, 3] = c3 * tq + s3 * tw
+    if n and q[0, 0] < 0.0:
+        q = -q
+    return quat_continuous(q), omega, mass * tn

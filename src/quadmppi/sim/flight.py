@@ -1,0 +1,234 @@
+"""The closed loop: a controller at 100 Hz flying the plant at 1 kHz, and its log.
+
+`fly` starts the plant on the reference (state and thrust at t = 0), then every control
+period Δt: estimate x̂ = x + noise, u = controller.step(t, x̂, trajectory) (timed), plant
+advances Δt with u. The log holds, for each period k, t_k = k Δt, the true state x(t_k),
+the reference x_ref(t_k), the command u_k and its compute time.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .plant import Plant, PlantParams
+
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
+
+_ARRAYS = ("t", "state", "reference", "command", "compute_time")
+_SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions",
+            "control_period")
+
+
+@dataclass(frozen=True, eq=False)
+class FlightLog:
+    """One closed-loop run. Arrays have one row per logged control period."""
+
+    t: np.ndarray  # (n,) s
+    state: np.ndarray  # (n, 13) true plant state at t
+    reference: np.ndarray  # (n, 13) reference state at t
+    command: np.ndarray  # (n, 4) [F N, ωx, ωy, ωz rad/s] computed at t
+    compute_time: np.ndarray  # (n,) s, wall time of controller.step
+    trajectory: str
+    controller: str
+    loops: float  # as passed to fly (int or float)
+    period: float  # s, one loop of the trajectory
+    diverged: bool
+    wall_time: float  # s, the whole run
+    collisions: int  # entries into an obstacle (0 without a scene)
+    control_period: float = 0.01  # s
+
+    def __post_init__(self) -> None:
+        for name in _ARRAYS:
+            a = np.array(getattr(self, name), dtype=np.float64)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        n = len(self.t)
+        for name, shape in (("state", (n, 13)), ("reference", (n, 13)), ("command", (n, 4)),
+                            ("compute_time", (n,))):
+            if getattr(self, name).shape != shape:
+                raise ValueError(f"{name}: shape {getattr(self, name).shape}, expected {shape}")
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, FlightLog):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, k), getattr(other, k)) for k in _ARRAYS) and all(
+            getattr(self, k) == getattr(other, k) for k in _SCALARS
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """‖p − p_ref‖ per logged period [m]."""
+        return np.linalg.norm(self.state[:, 0:3] - self.reference[:, 0:3], axis=1)
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated time covered by the log [s]."""
+        return len(self.t) * self.control_period
+
+    def metrics(self) -> dict:
+        """Tracking error mean/std/max [m] (paper Table III), iteration time [ms], realtime factor."""
+        err = self.position_error
+        ms = self.compute_time * 1e3
+        nan = float("nan")
+        return {
+            "error_mean_m": float(err.mean()) if len(err) else nan,
+            "error_std_m": float(err.std()) if len(err) else nan,
+            "error_max_m": float(err.max()) if len(err) else nan,
+            "iteration_ms": {
+                "p50": float(np.percentile(ms, 50)) if len(ms) else nan,
+                "p99": float(np.percentile(ms, 99)) if len(ms) else nan,
+                "max": float(ms.max()) if len(ms) else nan,
+            },
+            "realtime_factor": self.duration_s / self.wall_time if self.wall_time > 0 else math.inf,
+            "diverged": bool(self.diverged),
+            "collisions": int(self.collisions),
+            "duration_s": self.duration_s,
+        }
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the log as .npz, whole: to a temporary file in the same folder, then rename."""
+        path = Path(path)
+        data = {k: getattr(self, k) for k in _ARRAYS}
+        data.update({k: np.asarray(getattr(self, k)) for k in _SCALARS})
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+        try:
+            os.fchmod(fd, 0o666 & ~_UMASK)
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, **data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "FlightLog":
+        with np.load(Path(path), allow_pickle=False) as z:
+            kw = {k: z[k] for k in _ARRAYS}
+            kw.update({k: z[k].item() for k in _SCALARS})
+        return cls(**kw)
+
+    def replace(self, **changes) -> "FlightLog":
+        return dataclasses.replace(self, **changes)
+
+
+def count_entries(inside: np.ndarray) -> int:
+    """Number of False→True transitions (an initial True counts as one entry)."""
+    inside = np.asarray(inside, dtype=bool).reshape(-1)
+    if inside.size == 0:
+        return 0
+    return int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
+
+
+def _make_plant(plant) -> Plant:
+    if plant is None:
+        return Plant(PlantParams())
+    if isinstance(plant, PlantParams):
+        return Plant(plant)
+    if isinstance(plant, Plant):
+        return plant
+    raise ValueError(f"plant = {plant!r}: must be None, a PlantParams or a Plant")
+
+
+def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, plant=None,
+        progress: bool = False, control_period: float = 0.01) -> FlightLog:
+    """Fly `controller` along `trajectory` for `loops` × trajectory.period seconds on the plant.
+
+    plant: None (default PlantParams()), a PlantParams, or a Plant (reset here).
+    scene: None, or an object with `collides(points (n, 3)) -> bool (n,)`; then `collisions`
+    counts entries into an obstacle along the logged positions (anything else: ignored;
+    clearance metrics arrive with the obstacle module).
+    The run stops early, marked `diverged`, when the state turns non-finite or the
+    position error exceeds 25 m.
+    """
+    if not (isinstance(loops, (int, float)) and math.isfinite(loops) and loops > 0):
+        raise ValueError(f"loops = {loops!r}: must be a finite number > 0")
+    if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
+        raise ValueError(f"control_period = {control_period!r}: must be a finite number > 0 s")
+    wall0 = time.perf_counter()
+    pl = _make_plant(plant)
+    veh = pl.params.vehicle
+    period = float(trajectory.period)
+    n = max(1, int(round(loops * period / control_period)))
+    times = np.arange(n + 1) * control_period
+    ref = trajectory.sample(times, mass=veh.mass)
+    ref_state = np.asarray(ref.state, dtype=np.float64)
+    ref_thrust = np.asarray(ref.thrust, dtype=np.float64).reshape(-1)
+
+    state0 = ref_state[0].copy()
+    pl.reset(state0, float(ref_thrust[0]))
+    controller.reset(state0.copy(), 0.0)
+    rng = np.random.default_rng(seed)
+
+    states = np.empty((n, 13))
+    commands = np.empty((n, 4))
+    compute = np.empty(n)
+    diverged = False
+    count = 0
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, file=sys.stderr, unit="step", desc=f"{getattr(controller, 'name', 'controller')}")
+    try:
+        for k in range(n):
+            t = float(times[k])
+            states[k] = pl.state
+            measured = pl.measure(rng)
+            c0 = time.perf_counter()
+            cmd = controller.step(t, measured, trajectory)
+            compute[k] = time.perf_counter() - c0
+            u = cmd.as_array() if hasattr(cmd, "as_array") else np.asarray(cmd, dtype=np.float64)
+            commands[k] = u
+            count = k + 1
+            x = pl.step(u, control_period)
+            if bar is not None:
+                bar.update(1)
+            if not np.all(np.isfinite(x)) or np.linalg.norm(x[0:3] - ref_state[k + 1, 0:3]) > DIVERGENCE_DISTANCE:
+                diverged = True
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+
+    states, commands, compute = states[:count], commands[:count], compute[:count]
+    collisions = 0
+    collides = getattr(scene, "collides", None)
+    if callable(collides) and count:
+        collisions = count_entries(collides(states[:, 0:3].copy()))
+    return FlightLog(
+        t=times[:count].copy(),
+        state=states,
+        reference=ref_state[:count].copy(),
+        command=commands,
+        compute_time=compute,
+        trajectory=str(getattr(trajectory, "name", type(trajectory).__name__)),
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        loops=loops,
+        period=period,
+        diverged=diverged,
+        wall_time=time.perf_counter() - wall0,
+        collisions=collisions,
+        control_period=float(control_period),
+    )

@@ -1,0 +1,107 @@
+"""MPPIController: interpolation of the nominal (Sec. IV-B), limits, bad input, reproducibility."""
+import numba
+import numpy as np
+import pytest
+
+import quadmppi as qm
+from quadmppi.mppi.controller import MPPIState
+
+VEH = qm.VehicleParams.paper_sim()
+
+
+@pytest.fixture(scope="module")
+def ctrl():
+    return qm.MPPIController(VEH, qm.MPPIConfig().replace(K=256))
+
+
+def _hover_state(p=(0.0, 0.0, 3.0)):
+    x = np.zeros(13)
+    x[:3] = p
+    x[3] = 1.0
+    return x
+
+
+def test_resample_interpolates_linearly(ctrl):
+    c = ctrl.config
+    nominal = np.arange(c.N, dtype=float)[:, None] * np.array([1.0, 0.1, -0.1, 0.01]) + np.array([10, 0, 0, 0])
+    s = MPPIState(nominal, 1.0, nominal[0], 0)
+    ref_u = np.full((c.N, 4), 99.0)
+    out = ctrl._resample(s, 1.0 + 0.3 * c.dt, ref_u)
+    # Inside the old horizon: the straight line through the knots, at 0.3 of a step later.
+    np.testing.assert_allclose(out[:-1], nominal[:-1] + 0.3 * (nominal[1:] - nominal[:-1]), atol=1e-12)
+    # Re-sampling at the same time changes nothing.
+    np.testing.assert_allclose(ctrl._resample(s, 1.0, ref_u), nominal)
+
+
+def test_reset_starts_at_hover(ctrl):
+    ctrl.reset(_hover_state(), 0.0)
+    np.testing.assert_allclose(ctrl.state.nominal, np.tile([VEH.hover_thrust, 0, 0, 0], (ctrl.config.N, 1)))
+
+
+def test_hover_reference_gives_hover_command(ctrl):
+    traj = qm.reference.WaypointTrajectory([0.0, 10.0], [[0.0, 0.0, 3.0], [0.0, 0.0, 3.0]], name="hover")
+    ctrl.reset(_hover_state(), 0.0)
+    for i in range(30):
+        cmd = ctrl.step(0.01 * i, _hover_state(), traj)
+    assert cmd.thrust == pytest.approx(VEH.hover_thrust, rel=0.05)
+    assert np.all(np.abs(cmd.body_rates) < 0.2)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_state_raises_or_gives_safe_command(bad):
+    traj = qm.trajectories.get("circle")
+    x = traj.sample(np.array([0.0])).state[0].copy()
+    x[7] = bad
+    c = qm.MPPIController(VEH, qm.MPPIConfig().replace(K=64))
+    c.reset(x, 0.0)
+    with pytest.raises(ValueError, match="NaN or inf"):
+        c.step(0.0, x, traj)
+    safe = qm.MPPIController(VEH, qm.MPPIConfig().replace(K=64), safe_mode=True)
+    cmd = safe.step(0.0, x, traj)
+    assert np.isfinite(cmd.thrust) and np.all(np.isfinite(cmd.body_rates))
+
+
+def test_non_unit_quaternion_raises():
+    traj = qm.trajectories.get("circle")
+    x = traj.sample(np.array([0.0])).state[0].copy()
+    x[3:7] *= 1.1
+    c = qm.MPPIController(VEH, qm.MPPIConfig().replace(K=64))
+    with pytest.raises(ValueError, match="quaternion"):
+        c.step(0.0, x, traj)
+
+
+def test_commands_stay_within_limits_from_wild_states():
+    rng = np.random.default_rng(4)
+    traj = qm.trajectories.get("line")
+    veh = qm.VehicleParams.paper_real()  # tighter limits
+    c = qm.MPPIController(veh, qm.MPPIConfig().replace(K=128))
+    for i in range(40):
+        q = rng.normal(size=4)
+        x = np.concatenate([rng.normal(0, 5, 3), q / np.linalg.norm(q), rng.normal(0, 8, 3), rng.normal(0, 6, 3)])
+        cmd = c.step(0.01 * i, x, traj)
+        assert veh.thrust_min <= cmd.thrust <= veh.thrust_max
+        assert np.all(np.abs(cmd.body_rates[:2]) <= veh.omega_xy_max)
+        assert abs(cmd.body_rates[2]) <= veh.omega_z_max
+        assert np.all(np.isfinite(cmd.body_rates))
+
+
+def _run(threads, seed):
+    numba.set_num_threads(threads)
+    try:
+        traj = qm.trajectories.get("eight")
+        c = qm.MPPIController(VEH, qm.MPPIConfig().replace(K=512, seed=seed))
+        log = qm.sim.fly(c, traj, loops=1, seed=seed)
+        return log
+    finally:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+
+
+def test_seeded_run_repeats_exactly_with_1_and_2_threads():
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("needs 2 Numba threads to compare thread counts")
+    a = _run(1, 7)
+    b = _run(2, 7)
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(a.command, b.command)
+    c = _run(2, 8)  # and the seed matters
+    assert not np.array_equal(a.command, c.command)

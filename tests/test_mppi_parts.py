@@ -1,0 +1,99 @@
+"""MPPI pieces: quaternion metric (eqs. 19–21), weights (eq. 4), noise, configuration."""
+import math
+
+import numpy as np
+import pytest
+
+from quadmppi.mppi.config import MPPIConfig
+from quadmppi.mppi.cost import quat_distance
+from quadmppi.mppi.kernels import weighted_update
+from quadmppi.mppi.noise import iteration_key, normals4
+
+
+def _axis_angle(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    return np.concatenate([[math.cos(angle / 2)], math.sin(angle / 2) * axis])
+
+
+@pytest.mark.parametrize("metric", [0, 1])
+def test_quat_distance_zero_for_q_and_minus_q(metric):
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        assert quat_distance(*q, *q, metric) == pytest.approx(0.0, abs=1e-6)
+        assert quat_distance(*q, *(-q), metric) == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("metric", [0, 1])
+def test_quat_distance_largest_at_180_degrees(metric):
+    q0 = _axis_angle([0, 0, 1], 0.0)
+    angles = np.linspace(0, 2 * np.pi, 721)
+    d = np.array([quat_distance(*q0, *_axis_angle([0.3, -1, 0.5], a), metric) for a in angles])
+    assert angles[np.argmax(d)] == pytest.approx(np.pi, abs=1e-9)
+    assert d[0] == pytest.approx(0, abs=1e-7) and d[-1] == pytest.approx(0, abs=1e-6)
+    if metric == 0:
+        assert d.max() == pytest.approx(1.0)  # eq. 21: 1 − cos²(θ/2) = sin²(θ/2)
+        np.testing.assert_allclose(d, np.sin(angles / 2) ** 2, atol=1e-12)
+    else:
+        assert d.max() == pytest.approx(np.pi)  # eq. 19 is the rotation angle
+        np.testing.assert_allclose(d, np.minimum(angles, 2 * np.pi - angles), atol=1e-6)
+
+
+@pytest.mark.parametrize("lam", [1e-4, 1.0, 1e3])
+def test_weights_sum_to_one_and_stay_finite(lam):
+    rng = np.random.default_rng(1)
+    K, N = 896, 15
+    costs = 1e6 + rng.uniform(0, 5e3, K)
+    noise = rng.normal(size=(K, N, 4))
+    w, delta = np.zeros(K), np.zeros((N, 4))
+    ess = weighted_update(costs, noise, lam, w, delta)
+    assert np.all(np.isfinite(w)) and np.all(w >= 0)
+    assert w.sum() == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.isfinite(delta))
+    np.testing.assert_allclose(delta, np.tensordot(w, noise, axes=1), atol=1e-12)
+    assert 1.0 <= ess <= K
+    if lam == 1e-4:  # best-of-K: all weight on the cheapest rollout
+        assert w[np.argmin(costs)] == pytest.approx(1.0)
+        np.testing.assert_allclose(delta, noise[np.argmin(costs)])
+
+
+def test_weights_uniform_for_equal_costs():
+    K = 100
+    w, delta = np.zeros(K), np.zeros((3, 4))
+    noise = np.ones((K, 3, 4))
+    ess = weighted_update(np.full(K, 7.0), noise, 1.0, w, delta)
+    np.testing.assert_allclose(w, 1.0 / K)
+    assert ess == pytest.approx(K)
+
+
+def test_noise_is_standard_normal_and_independent():
+    key = iteration_key(5, 17)
+    x = np.array([normals4(key, k, j, 15) for k in range(2000) for j in range(15)])
+    assert abs(x.mean()) < 0.01
+    assert x.std() == pytest.approx(1.0, abs=0.01)
+    c = np.corrcoef(x.T)
+    assert np.abs(c - np.eye(4)).max() < 0.02
+    # A different iteration gives different numbers; the same key gives the same ones.
+    y = np.array(normals4(iteration_key(5, 18), 0, 0, 15))
+    assert not np.allclose(y, x[0])
+    np.testing.assert_array_equal(np.array(normals4(key, 0, 0, 15)), x[0])
+
+
+def test_config_paper_is_table_ii():
+    c = MPPIConfig.paper()
+    assert (c.K, c.N, c.dt, c.lam) == (896, 15, 0.1, 1e-4)
+    assert c.sigma == (0.60, 0.15, 0.15, 0.05)
+    assert c.R == (0.01, 0.05, 0.05, 0.10) and c.R_delta == (0.05, 0.10, 0.10, 0.30)
+    assert (c.c_p, c.c_v, c.c_q, c.c_w) == (400.0, 40.0, 20.0, 20.0)
+    assert c.control_period == 0.01 and c.quat_metric == "approx" and c.input_cost == "absolute"
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [({"K": 0}, "K"), ({"lam": -1.0}, "lam"), ({"sigma": (1, 2)}, "sigma"), ({"quat_metric": "euclid"}, "quat_metric"),
+     ({"dt": float("nan")}, "dt"), ({"R": (1, 1, 1, -1)}, "R")],
+)
+def test_config_rejects_bad_values_naming_the_field(change, field):
+    with pytest.raises(ValueError, match=rf"^{field} = "):
+        MPPIConfig().replace(**change)
