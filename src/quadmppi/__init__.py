@@ -7,15 +7,17 @@
     print(log.metrics())
 """
 from . import reference, sim
+from .baselines import MPCController, SE3Controller
 from .command import Command
 from .mppi import MPPIConfig, MPPIController
 from .reference import Trajectory, trajectories
 from .sim import FlightLog, PlantParams, fly
 from .vehicle import VehicleParams
+from .world import Scene, scenes
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Command", "FlightLog", "MPPIConfig", "MPPIController", "PlantParams", "Trajectory",
-    "VehicleParams", "fly", "sim", "trajectories",
+    "Command", "FlightLog", "MPCController", "MPPIConfig", "MPPIController", "PlantParams", "SE3Controller",
+    "Scene", "Trajectory", "VehicleParams", "fly", "reference", "scenes", "sim", "trajectories",
 ]

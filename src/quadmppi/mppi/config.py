@@ -32,13 +32,13 @@ class MPPIConfig:
 
     K: int = 896  # rollouts
     N: int = 15  # prediction steps
-    dt: float = 0.1  # s, prediction step (n = 10 control periods, Sec. IV-B)
+    dt: float = 0.05  # s, prediction step (n = 5 control periods; Table II: 0.1, Sec. IV-B)
     control_period: float = 0.01  # s, 100 Hz
-    lam: float = 3.0  # temperature λ of eq. 4 (cost units)
+    lam: float = 100.0  # temperature λ of eq. 4, in cost units (Table II: 1e-4)
     sigma: tuple[float, float, float, float] = (0.60, 0.15, 0.15, 0.05)  # Σ diag: N², (rad/s)²
     R: tuple[float, float, float, float] = (0.01, 0.05, 0.05, 0.10)  # input weight, eq. 16
     R_delta: tuple[float, float, float, float] = (0.05, 0.10, 0.10, 0.30)  # input-change weight, eq. 16
-    c_p: float = 400.0  # position weight, eq. 18 [1/m²]
+    c_p: float = 3200.0  # position weight, eq. 18 [1/m²] (Table II: 400)
     c_v: float = 40.0  # velocity weight [s²/m²]
     c_q: float = 20.0  # attitude weight (on d_q²)
     c_w: float = 20.0  # body-rate weight [s²/rad²]
@@ -77,7 +77,7 @@ class MPPIConfig:
     @classmethod
     def paper(cls) -> "MPPIConfig":
         """Table II exactly, with the paper's cost forms (eq. 16 absolute input cost, hold tail)."""
-        return cls(lam=1e-4, input_cost="absolute", tail="hold")
+        return cls(dt=0.1, lam=1e-4, c_p=400.0, input_cost="absolute", tail="hold")
 
     def replace(self, **changes) -> "MPPIConfig":
         return dataclasses.replace(self, **changes)

@@ -1,0 +1,62 @@
+"""The `quadmppi` command: outputs, JSON, and one-line errors with exit status 2."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from quadmppi.cli import main
+
+
+def _one_line_error(capsys, argv, *words):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1, err
+    for w in words:
+        assert w in err
+    assert "Traceback" not in err
+
+
+def test_unknown_trajectory_exits_2_with_one_line(capsys):
+    _one_line_error(capsys, ["fly", "nosuch"], "nosuch", "circle")
+
+
+def test_malformed_csv_exits_2_with_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x,y,z\n0,0,0,1\n1,1,oops,1\n")
+    _one_line_error(capsys, ["fly", str(bad)], "bad.csv", "line 3")
+    _one_line_error(capsys, ["fly", str(tmp_path / "missing.csv")], "missing.csv")
+
+
+@pytest.mark.parametrize("argv, word", [(["fly", "circle", "--loops", "0"], "--loops"),
+                                         (["fly", "circle", "--config", "fast"], "--config"),
+                                         (["fly"], "trajectory")])
+def test_bad_arguments_exit_2_with_one_line(capsys, argv, word):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and word in err
+
+
+def test_fly_writes_json_plots_and_log(tmp_path, capsys):
+    out, js = tmp_path / "out", tmp_path / "r.json"
+    assert main(["fly", "circle", "--loops", "1", "--K", "256", "--out", str(out), "--json", str(js), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "error mean" in text and "iteration" in text
+    r = json.loads(js.read_text())
+    for key in ("trajectory", "controller", "config", "loops", "error_mean_m", "error_std_m", "error_max_m"):
+        assert key in r
+    assert r["trajectory"] == "circle" and r["controller"] == "mppi" and r["loops"] == 1
+    assert set(r["iteration_ms"]) >= {"p50", "p99", "max"}
+    assert 0 <= r["error_mean_m"] <= r["error_max_m"] < 1.0
+    assert {p.name for p in out.iterdir()} == {"circle_path.png", "circle_error.png", "circle_log.npz"}
+    from quadmppi.sim import FlightLog
+
+    log = FlightLog.load(out / "circle_log.npz")
+    assert log.metrics()["error_mean_m"] == pytest.approx(r["error_mean_m"])
+
+
+def test_console_script_entry_point_runs():
+    r = subprocess.run([sys.executable, "-m", "quadmppi.cli", "fly", "nosuch"], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
