@@ -60,3 +60,36 @@ def test_fly_writes_json_plots_and_log(tmp_path, capsys):
 def test_console_script_entry_point_runs():
     r = subprocess.run([sys.executable, "-m", "quadmppi.cli", "fly", "nosuch"], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1
+
+
+def test_table3_on_one_short_loop_gives_complete_json(tmp_path, capsys):
+    js, out = tmp_path / "t3.json", tmp_path / "t3"
+    argv = ["table3", "--loops", "1", "--trajectories", "slanted_circle", "--json", str(js), "--out", str(out),
+            "--no-progress"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "0.412 ± 0.068" in text  # the paper's MPPI entry printed beside ours
+    rows = json.loads(js.read_text())["rows"]
+    assert [r["trajectory"] for r in rows] == ["slanted_circle"]
+    r = rows[0]
+    assert r["v_max"] == pytest.approx(5.652, rel=0.03) and r["a_max"] == pytest.approx(5.289, rel=0.03)
+    assert set(r["results"]) == {"mppi", "mpc", "se3"}
+    for res in r["results"].values():
+        assert set(res) == {"mean", "std", "max"}
+        assert 0 <= res["mean"] <= res["max"] < 2.0 and res["std"] >= 0
+    assert (out / "table3.csv").read_text().count("\n") == 4  # header + 3 controllers
+    assert (out / "fig6_slanted_circle.png").stat().st_size > 10_000
+
+
+def test_table3_rejects_unknown_controller(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["table3", "--controllers", "mppi,pid"])
+    assert e.value.code == 2 and "pid" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("controller", ["se3", "mpc"])
+def test_fly_with_baseline_controller(controller, tmp_path, capsys):
+    js = tmp_path / "r.json"
+    assert main(["fly", "slanted_circle", "--loops", "1", "--controller", controller, "--json", str(js), "--no-progress"]) == 0
+    r = json.loads(js.read_text())
+    assert r["controller"] == controller and r["error_mean_m"] < 1.0

@@ -144,7 +144,7 @@ def test_registry():
     assert trajectories.NAMES == ("eight", "slanted_circle", "line", "circle")
     with pytest.raises(ValueError) as e:
         trajectories.get("nosuch")
-    assert str(e.value) == "unknown trajectory 'nosuch': expected one of eight, slanted_circle, line, circle"
+    assert str(e.value) == "unknown trajectory 'nosuch': expected one of eight, slanted_circle, line, circle, pillar_line"
     assert load_trajectory("line") is trajectories.get("line")
     with pytest.raises(ValueError, match="nosuch.txt"):
         load_trajectory("nosuch.txt")

@@ -415,14 +415,11 @@ def test_builtin_scene_loads_and_names_an_existing_trajectory(name):
     s = scenes.get(name)
     assert s.name == name and not s.is_empty and s.vehicle_radius == 0.25
     assert isinstance(s.trajectory, str)
-    if s.trajectory not in trajectories.NAMES:
-        pytest.xfail(f"trajectory {s.trajectory!r} is not in quadmppi.reference.trajectories.NAMES yet")
+    assert s.trajectory in trajectories.ALL_NAMES
     trajectories.get(s.trajectory)
 
 
 def path_of(s: Scene) -> np.ndarray:
-    if s.trajectory == "pillar_line" and "pillar_line" not in trajectories.NAMES:
-        return np.stack([np.linspace(-10, 10, 801), np.zeros(801), np.full(801, 3.0)], 1)
     tr = trajectories.get(s.trajectory)
     return tr.flat(np.linspace(0, tr.period, 2001))[0]
 

@@ -5,7 +5,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from .experiments.common import CONTROLLERS
+
 CONFIGS = ("default", "paper")
+TRAJECTORIES = ("eight", "slanted_circle", "line", "circle")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -41,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     f = sub.add_parser("fly", help="fly one controller along a trajectory on the simulated plant")
     f.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
-    f.add_argument("--controller", default="mppi", choices=("mppi",), help="controller (default mppi)")
+    f.add_argument("--controller", default="mppi", choices=CONTROLLERS, help="controller (default mppi)")
     f.add_argument("--config", default="default", choices=CONFIGS, help="MPPI configuration: tuned default or Table II")
     f.add_argument("--loops", type=_positive_int, default=3, help="loops of the trajectory (default 3)")
     f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
@@ -50,17 +53,57 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    t = sub.add_parser("table3", help="Table III: MPPI, MPC and SE(3) on the four trajectories")
+    t.add_argument("--loops", type=_positive_int, default=20, help="loops per run (default 20, as the paper)")
+    t.add_argument("--controllers", type=_names(CONTROLLERS), default=list(CONTROLLERS), help="comma-separated (default mppi,mpc,se3)")
+    t.add_argument("--trajectories", type=_names(TRAJECTORIES), default=list(TRAJECTORIES), help="comma-separated (default all four)")
+    t.add_argument("--seed", type=_nonneg_int, default=0)
+    t.add_argument("--out", type=Path, default=None, help="directory for table3.csv and the Fig. 6 plots")
+    t.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
+    t.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
-def _make_controller(args):
-    from .mppi import MPPIConfig, MPPIController
-    from .vehicle import VehicleParams
+def _names(allowed):
+    def parse(text: str) -> list[str]:
+        names = [n.strip() for n in text.split(",") if n.strip()]
+        bad = [n for n in names if n not in allowed]
+        if bad or not names:
+            raise argparse.ArgumentTypeError(f"{','.join(bad) or repr(text)}: expected a comma-separated list of {', '.join(allowed)}")
+        return list(dict.fromkeys(names))
+    return parse
 
-    cfg = MPPIConfig.paper() if args.config == "paper" else MPPIConfig()
-    changes = {k: v for k, v in (("K", args.K), ("N", args.N)) if v is not None}
-    cfg = cfg.replace(seed=args.seed, **changes)
-    return MPPIController(VehicleParams.paper_sim(), cfg)
+
+def cmd_table3(args) -> int:
+    import time
+
+    from .experiments import table3 as t3
+    from .io import write_json
+
+    t0 = time.perf_counter()
+    rows, logs = t3.run_table3(args.loops, args.controllers, args.trajectories, progress=not args.no_progress, seed=args.seed)
+    wall = time.perf_counter() - t0
+    print(f"Table III on the plant, {args.loops} loops each (ours vs the paper's simulation; error mean ± std [m])")
+    print(t3.format_table(rows))
+    print(f"wall time {wall:.0f} s")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        t3.write_csv(rows, args.out / "table3.csv")
+        figs = t3.write_figures(logs, args.out)
+        print(f"wrote {args.out}/table3.csv and {', '.join(p.name for p in figs)}")
+    if args.json is not None:
+        write_json(args.json, {**t3.to_json(rows), "loops": args.loops, "wall_time_s": wall})
+    return 1 if any(r["results"][c]["diverged"] for r in rows for c in r["results"]) else 0
+
+
+def _make_controller(args):
+    from .experiments.common import make_controller
+
+    ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=args.config)
+    if args.N is not None and args.controller == "mppi":
+        ctrl = type(ctrl)(ctrl.vehicle, ctrl.config.replace(N=args.N))
+    return ctrl
 
 
 def cmd_fly(args) -> int:
@@ -75,7 +118,7 @@ def cmd_fly(args) -> int:
     it = m["iteration_ms"]
     rows = [
         ("trajectory", traj.name),
-        ("controller", f"{ctrl.name} ({args.config}, K={ctrl.config.K}, N={ctrl.config.N})"),
+        ("controller", f"{ctrl.name} ({args.config}, K={ctrl.config.K}, N={ctrl.config.N})" if ctrl.name == "mppi" else ctrl.name),
         ("loops", f"{args.loops} × {traj.period:.2f} s"),
         ("error mean ± std", f"{m['error_mean_m']:.3f} ± {m['error_std_m']:.3f} m"),
         ("error max", f"{m['error_max_m']:.3f} m"),
@@ -100,10 +143,9 @@ def cmd_fly(args) -> int:
             {
                 "trajectory": traj.name,
                 "controller": ctrl.name,
-                "config": args.config,
+                "config": args.config if ctrl.name == "mppi" else None,
                 "loops": args.loops,
-                "K": ctrl.config.K,
-                "N": ctrl.config.N,
+                **({"K": ctrl.config.K, "N": ctrl.config.N} if ctrl.name == "mppi" else {}),
                 "error_mean_m": m["error_mean_m"],
                 "error_std_m": m["error_std_m"],
                 "error_max_m": m["error_max_m"],
@@ -118,7 +160,7 @@ def cmd_fly(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"fly": cmd_fly}[args.command](args)
+        return {"fly": cmd_fly, "table3": cmd_table3}[args.command](args)
     except (ValueError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")

@@ -13,6 +13,7 @@ from .config import MPPIConfig
 from .cost import pack_cost
 from .kernels import rollout_costs, weighted_update
 from .noise import iteration_key
+from ..world.collision import empty_packed
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,7 @@ class MPPIController:
         self.vehicle = vehicle or VehicleParams.paper_sim()
         self.config = config or MPPIConfig()
         self.scene = scene
+        self._S = scene.packed() if scene is not None else empty_packed(0.25)
         self.safe_mode = safe_mode
         v, c = self.vehicle, self.config
         self._P = v.as_array()
@@ -91,7 +93,7 @@ class MPPIController:
             self._base[:] = ref_u
         key = iteration_key(c.seed, self.state.iteration)
         rollout_costs(
-            self._P, self._C, x, nominal, self._base, self.state.u_prev, ref.state,
+            self._P, self._C, self._S, x, nominal, self._base, self.state.u_prev, ref.state,
             self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
         )
         self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
@@ -155,7 +157,7 @@ class MPPIController:
         x[3] = 1.0
         ref = np.tile(x, (self.config.N + 1, 1))
         rollout_costs(
-            self._P, self._C, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
+            self._P, self._C, self._S, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
             self._std, self._lo, self._hi, self.config.dt, iteration_key(0, 0), self._noise, self._costs,
         )
         weighted_update(self._costs, self._noise, self.config.lam, self._weights, self._delta)

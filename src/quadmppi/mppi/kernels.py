@@ -8,7 +8,8 @@ import numpy as np
 from numba import njit, prange
 
 from ..model.dynamics import feasible_input, rk4_step
-from .cost import input_cost, tracking_cost
+from ..world.collision import segment_in_collision
+from .cost import C_OBS, input_cost, tracking_cost
 from .noise import normals4
 
 
@@ -18,13 +19,15 @@ def _clip(v, lo, hi):
 
 
 @njit(cache=True, parallel=True)
-def rollout_costs(P, C, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
+def rollout_costs(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
     """Roll out K perturbed copies of `nominal` (N, 4) from x0 and write their costs.
 
     u_j^k = clip(u_j^nom + σ ⊙ n_j^k, lo, hi) with n from the counter-based generator
     (rollout 0 is the nominal itself); `noise[k, j]` receives the effective perturbation
     u_j^k − u_j^nom. Each step makes u feasible (eqs. 8–15), advances one RK4 step of
-    eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R + ‖u_j − u_{j−1}‖²_RΔ.
+    eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R + ‖u_j − u_{j−1}‖²_RΔ,
+    plus c_obs when the motion x_j → x_{j+1} touches an obstacle of the packed scene S
+    (eq. 22; the whole segment is checked, so a fast rollout cannot tunnel through a wall).
     """
     K = costs.shape[0]
     N = nominal.shape[0]
@@ -46,7 +49,10 @@ def rollout_costs(P, C, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, no
             noise[k, j, 2] = u2 - nominal[j, 2]
             noise[k, j, 3] = u3 - nominal[j, 3]
             fe = feasible_input(P, x[10], x[11], x[12], u0, u1, u2, u3, dt)
+            px, py, pz = x[0], x[1], x[2]
             x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
+            if segment_in_collision(S, px, py, pz, x[0], x[1], x[2]):
+                s += C[C_OBS]
             s += tracking_cost(C, x, ref, j + 1) + input_cost(C, u0, u1, u2, u3, base, j, p0, p1, p2, p3)
             p0, p1, p2, p3 = u0, u1, u2, u3
         costs[k] = s if math.isfinite(s) else 1e300

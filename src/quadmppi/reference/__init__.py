@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 
 from . import builtin as trajectories
-from .builtin import NAMES, HarmonicTrajectory
+from .builtin import ALL_NAMES, NAMES, HarmonicTrajectory
 from .flatness import flat_to_state, quat_to_rot, rot_to_quat
 from .trajectory import ReferenceSample, Trajectory
 from .waypoints import WaypointTrajectory
@@ -31,10 +31,10 @@ __all__ = [
 
 def load_trajectory(name_or_path: str | os.PathLike) -> Trajectory:
     """A built-in trajectory by name, or a waypoint CSV by a path ending in ``.csv``."""
-    if isinstance(name_or_path, str) and name_or_path in NAMES:
+    if isinstance(name_or_path, str) and name_or_path in ALL_NAMES:
         return trajectories.get(name_or_path)
     if isinstance(name_or_path, (str, os.PathLike)) and os.fspath(name_or_path).lower().endswith(".csv"):
         return WaypointTrajectory.from_csv(name_or_path)
     raise ValueError(
-        f"unknown trajectory {name_or_path!r}: expected one of {', '.join(NAMES)} or a path to a .csv waypoint file"
+        f"unknown trajectory {name_or_path!r}: expected one of {', '.join(ALL_NAMES)} or a path to a .csv waypoint file"
     )

@@ -29,7 +29,8 @@ import numpy as np
 
 from .trajectory import FlatOutput, Trajectory
 
-__all__ = ["HarmonicTrajectory", "NAMES", "TABLE_III", "get", "eight", "slanted_circle", "line", "circle"]
+__all__ = ["ALL_NAMES", "EXTRA_NAMES", "HarmonicTrajectory", "NAMES", "TABLE_III", "get", "eight", "slanted_circle",
+           "line", "circle", "pillar_line"]
 
 NAMES: tuple[str, ...] = ("eight", "slanted_circle", "line", "circle")
 
@@ -181,12 +182,34 @@ def circle() -> HarmonicTrajectory:
     return _circle("circle", vmax, amax, [0.0, 0.0, 3.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
 
 
-_REGISTRY: dict[str, HarmonicTrajectory] = {f.__name__: f() for f in (eight, slanted_circle, line, circle)}
+def pillar_line(speed: float = 6.0, half_length: float = 10.0) -> HarmonicTrajectory:
+    """Fig. 9: back and forth between (∓10, 0, 3) m, x = −L cos Ωt, passing x = 0 at `speed`.
+
+    Starts at rest at (−L, 0, 3); Ω = speed / L (0.6 rad/s, period 10.5 s, ‖a‖max 3.6 m/s²).
+    """
+    om = speed / half_length
+    return HarmonicTrajectory(
+        name="pillar_line",
+        period=2.0 * math.pi / om,
+        centre=np.array([0.0, 0.0, 3.0]),
+        amplitudes=np.array([[half_length, 0.0, 0.0]]),
+        frequencies=np.array([om]),
+        phases=np.array([-math.pi / 2.0]),
+    )
+
+
+#: Trajectories beyond the paper's four: the obstacle experiments' (Sec. IV-D).
+EXTRA_NAMES: tuple[str, ...] = ("pillar_line",)
+ALL_NAMES: tuple[str, ...] = NAMES + EXTRA_NAMES
+
+_REGISTRY: dict[str, HarmonicTrajectory] = {
+    f.__name__: f() for f in (eight, slanted_circle, line, circle, pillar_line)
+}
 
 
 def get(name: str) -> Trajectory:
-    """The built-in trajectory `name` (one of `NAMES`); ValueError for any other name."""
+    """The built-in trajectory `name` (one of `ALL_NAMES`); ValueError for any other name."""
     try:
         return _REGISTRY[name]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown trajectory {name!r}: expected one of {', '.join(NAMES)}") from None
+        raise ValueError(f"unknown trajectory {name!r}: expected one of {', '.join(ALL_NAMES)}") from None

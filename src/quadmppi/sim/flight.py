@@ -26,7 +26,7 @@ os.umask(_UMASK)
 DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
 
 _ARRAYS = ("t", "state", "reference", "command", "compute_time")
-_SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions",
+_SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions", "min_clearance",
             "control_period")
 
 
@@ -45,7 +45,8 @@ class FlightLog:
     period: float  # s, one loop of the trajectory
     diverged: bool
     wall_time: float  # s, the whole run
-    collisions: int  # entries into an obstacle (0 without a scene)
+    collisions: int  # entries into an obstacle along the 1 kHz path (0 without a scene)
+    min_clearance: float = math.inf  # m, least clearance of the vehicle ball along the 1 kHz path
     control_period: float = 0.01  # s
 
     def __post_init__(self) -> None:
@@ -98,6 +99,7 @@ class FlightLog:
             "realtime_factor": self.duration_s / self.wall_time if self.wall_time > 0 else math.inf,
             "diverged": bool(self.diverged),
             "collisions": int(self.collisions),
+            "min_clearance_m": float(self.min_clearance),
             "duration_s": self.duration_s,
         }
 
@@ -152,13 +154,15 @@ def _make_plant(plant) -> Plant:
 
 
 def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, plant=None,
-        progress: bool = False, control_period: float = 0.01) -> FlightLog:
+        progress: bool | str = False, control_period: float = 0.01) -> FlightLog:
     """Fly `controller` along `trajectory` for `loops` × trajectory.period seconds on the plant.
 
     plant: None (default PlantParams()), a PlantParams, or a Plant (reset here).
-    scene: None, or an object with `collides(points (n, 3)) -> bool (n,)`; then `collisions`
-    counts entries into an obstacle along the logged positions (anything else: ignored;
-    clearance metrics arrive with the obstacle module).
+    progress: False, True (a tqdm bar on stderr), or the bar's label.
+    scene: None, or a `Scene` (anything with `collides(points (n, 3)) -> bool (n,)` and
+    `clearance(points) -> (n,)`): the plant's body, a ball of the scene's vehicle radius, is
+    checked at every 1 kHz plant step; `collisions` counts entries into an obstacle and
+    `min_clearance` is the least clearance along that path.
     The run stops early, marked `diverged`, when the state turns non-finite or the
     position error exceeds 25 m.
     """
@@ -186,11 +190,13 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     compute = np.empty(n)
     diverged = False
     count = 0
+    collides = getattr(scene, "collides", None)
+    path = [] if callable(collides) else None
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n, file=sys.stderr, unit="step", desc=f"{getattr(controller, 'name', 'controller')}")
+        bar = tqdm(total=n, file=sys.stderr, unit="step", desc=progress if isinstance(progress, str) else f"{getattr(controller, 'name', 'controller')}")
     try:
         for k in range(n):
             t = float(times[k])
@@ -203,6 +209,8 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             commands[k] = u
             count = k + 1
             x = pl.step(u, control_period)
+            if path is not None:
+                path.append(pl.path)
             if bar is not None:
                 bar.update(1)
             if not np.all(np.isfinite(x)) or np.linalg.norm(x[0:3] - ref_state[k + 1, 0:3]) > DIVERGENCE_DISTANCE:
@@ -213,10 +221,13 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             bar.close()
 
     states, commands, compute = states[:count], commands[:count], compute[:count]
-    collisions = 0
-    collides = getattr(scene, "collides", None)
-    if callable(collides) and count:
-        collisions = count_entries(collides(states[:, 0:3].copy()))
+    collisions, min_clearance = 0, math.inf
+    if path:
+        fine = np.concatenate(path)
+        collisions = count_entries(collides(fine))
+        clearance = getattr(scene, "clearance", None)
+        if callable(clearance):
+            min_clearance = float(np.min(clearance(fine)))
     return FlightLog(
         t=times[:count].copy(),
         state=states,
@@ -230,5 +241,6 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
         diverged=diverged,
         wall_time=time.perf_counter() - wall0,
         collisions=collisions,
+        min_clearance=min_clearance,
         control_period=float(control_period),
     )

@@ -266,8 +266,11 @@ def _axpy(x, h, k):
 
 
 @njit(cache=True)
-def plant_advance(P, x, rotors, rate_int, rate_prev, rate_dfilt, cmd, n_steps):
+def plant_advance(P, x, rotors, rate_int, rate_prev, rate_dfilt, cmd, n_steps, trace, offset):
     """Advance the plant by `n_steps` plant steps with the command held; all arrays in place.
+
+    trace (m, 3) receives the position after each plant step at rows offset … offset+n_steps−1
+    (the 1 kHz path that collision checking needs).
 
     P: PlantParams.as_array(); x (13,) body state; rotors (4,) actual rotor thrusts [N];
     rate_int (3,) integral term I∫e [rad/s²]; rate_prev (3,) ω of the previous step;
@@ -279,7 +282,7 @@ def plant_advance(P, x, rotors, rate_int, rate_prev, rate_dfilt, cmd, n_steps):
     a_d = P[S_DALPHA]
     jx, jy, jz = P[S_J], P[S_J + 1], P[S_J + 2]
     sp = np.empty(4)
-    for _ in range(n_steps):
+    for step in range(n_steps):
         wx, wy, wz = x[10], x[11], x[12]
         w = (wx, wy, wz)
         # --- rate controller (PX4 RateControl::update, output in SI torque) ---
@@ -336,6 +339,8 @@ def plant_advance(P, x, rotors, rate_int, rate_prev, rate_dfilt, cmd, n_steps):
             x[i] *= n
         for i in range(4):
             rotors[i] = t1[i]
+        for i in range(3):
+            trace[offset + step, i] = x[i]
 
 
 # ---------------------------------------------------------------------------- wrapper
@@ -399,6 +404,7 @@ class Plant:
         self._cmd = np.array([f0, 0.0, 0.0, 0.0])
         self._queue: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         self._k = 0  # plant steps since reset
+        self._trace = np.empty((0, 3))  # positions at each plant step of the last `step`
 
     def step(self, command, duration: float = 0.01) -> np.ndarray:
         """Send `command` (Command or [F, ωx, ωy, ωz]) and advance `duration` s; returns the state."""
@@ -408,15 +414,23 @@ class Plant:
             raise ValueError(f"duration = {duration!r}: must be a positive multiple of dt = {dt} s")
         self._queue.append((self._k + self._delay_steps, _command_array(command)))
         end = self._k + n
+        if self._trace.shape[0] != n:
+            self._trace = np.empty((n, 3))
+        start = self._k
         while self._k < end:
             while self._queue and self._queue[0][0] <= self._k:
                 self._cmd = self._queue.popleft()[1]
             nxt = self._queue[0][0] if self._queue else end
             m = min(end, nxt) - self._k
             plant_advance(self._P, self._x, self._rotors, self._rate_int, self._rate_prev,
-                          self._rate_dfilt, self._cmd, m)
+                          self._rate_dfilt, self._cmd, m, self._trace, self._k - start)
             self._k += m
         return self._x.copy()
+
+    @property
+    def path(self) -> np.ndarray:
+        """Positions after each plant step (1 kHz) of the last `step` call, (n, 3) copy."""
+        return self._trace.copy()
 
     def measure(self, rng: np.random.Generator | None = None) -> np.ndarray:
         """State estimate: the true state plus the configured Gaussian noise (attitude as a body rotation)."""
