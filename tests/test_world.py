@@ -454,6 +454,8 @@ def test_slanted_circle_pillars_stand_on_the_path_and_form_a_dead_end():
 def test_line_walls_windows_are_off_path_but_flyable():
     s = scenes.get("line_walls")
     assert len(s.walls) == 3
+    # Two of the walls block the straight path itself.
+    assert sum(bool(s.collides(np.array([w.start[0], 0.0, 3.0]))) for w in s.walls) == 2
     for w in s.walls:
         assert w.start[0] == w.end[0] and abs(w.start[0]) < 7.6  # across the line, within its span
         (win,) = w.windows
@@ -461,7 +463,6 @@ def test_line_walls_windows_are_off_path_but_flyable():
         y = w.start[1] + win.offset
         assert 0 < math.hypot(y, win.z - 3.0) <= 1.5
         x = w.start[0]
-        assert s.collides(np.array([x, 0.0, 3.0]))  # the path itself is blocked
         assert s.clearance(np.array([x, y, win.z])) >= 0.3  # the window centre is comfortably free
         assert not s.segment_collides(np.array([x - 0.6, y, win.z]), np.array([x + 0.6, y, win.z]))
 

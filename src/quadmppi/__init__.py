@@ -6,7 +6,7 @@
     log = qm.sim.fly(ctrl, qm.trajectories.get("circle"), loops=3)
     print(log.metrics())
 """
-from . import reference, sim
+from . import experiments, reference, sim, world
 from .baselines import MPCController, SE3Controller
 from .command import Command
 from .mppi import MPPIConfig, MPPIController

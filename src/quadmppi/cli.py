@@ -52,7 +52,16 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the controller's noise")
     f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
+    f.add_argument("--scene", default=None, help="obstacles: a built-in scene name or a scene TOML file")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    o = sub.add_parser("obstacles", help="Sec. IV-D: MPPI through the pillar, pillars and walls scenes")
+    o.add_argument("--loops", type=_positive_int, default=30, help="loops per scene (default 30; the pillar: 2)")
+    o.add_argument("--scene", nargs="+", default=None, help="built-in names or TOML files (default the three paper scenes)")
+    o.add_argument("--seed", type=_nonneg_int, default=0)
+    o.add_argument("--out", type=Path, default=None, help="directory for the pictures")
+    o.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
+    o.add_argument("--no-progress", action="store_true", help="no progress bars")
 
     t = sub.add_parser("table3", help="Table III: MPPI, MPC and SE(3) on the four trajectories")
     t.add_argument("--loops", type=_positive_int, default=20, help="loops per run (default 20, as the paper)")
@@ -73,6 +82,37 @@ def _names(allowed):
             raise argparse.ArgumentTypeError(f"{','.join(bad) or repr(text)}: expected a comma-separated list of {', '.join(allowed)}")
         return list(dict.fromkeys(names))
     return parse
+
+
+def cmd_obstacles(args) -> int:
+    from .experiments import obstacles as ob
+    from .io import write_json
+    from .world import load_scene
+
+    scenes = [load_scene(n) for n in (args.scene or ob.SCENES)]  # validate all before flying
+    runs = []
+    cfg = ob.obstacle_config()
+    for sc in scenes:
+        loops = 2 if sc.name == "pillar" else args.loops
+        run, log, snap = ob.run_scene(sc, loops, seed=args.seed, progress=False if args.no_progress else sc.name)
+        runs.append(run)
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            ob.write_figures(sc, log, snap, cfg.c_obs, args.out)
+    head = f"{'scene':24s} {'trajectory':15s} {'loops':>5s} {'collisions':>10s} {'min clear.':>10s} {'error':>8s} {'error away':>10s} {'longest lag':>11s}"
+    print(f"MPPI through obstacles (horizon {cfg.horizon:.1f} s, margin {cfg.obstacle_margin} m); errors [m], lag = longest time > 1 m behind [s]")
+    print(head)
+    print("-" * len(head))
+    for r in runs:
+        print(f"{r.scene:24s} {r.trajectory:15s} {r.loops:5d} {r.collisions:10d} {r.min_clearance_m:10.3f} "
+              f"{r.error_mean_m:8.3f} {r.error_away_m:10.3f} {r.longest_lag_s:11.2f}")
+    if args.out is not None:
+        print(f"wrote pictures into {args.out}/")
+    if args.json is not None:
+        write_json(args.json, {"runs": [{k: r.as_dict()[k] for k in ("scene", "trajectory", "loops", "collisions",
+                                        "min_clearance_m", "error_mean_m", "error_away_m", "longest_lag_s")}
+                                        for r in runs]})
+    return 1 if any(r.collisions or r.diverged for r in runs) else 0
 
 
 def cmd_table3(args) -> int:
@@ -97,12 +137,12 @@ def cmd_table3(args) -> int:
     return 1 if any(r["results"][c]["diverged"] for r in rows for c in r["results"]) else 0
 
 
-def _make_controller(args):
+def _make_controller(args, scene=None):
     from .experiments.common import make_controller
 
-    ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=args.config)
+    ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=args.config, scene=scene)
     if args.N is not None and args.controller == "mppi":
-        ctrl = type(ctrl)(ctrl.vehicle, ctrl.config.replace(N=args.N))
+        ctrl = type(ctrl)(ctrl.vehicle, ctrl.config.replace(N=args.N), scene=scene)
     return ctrl
 
 
@@ -112,8 +152,13 @@ def cmd_fly(args) -> int:
     from .sim import fly
 
     traj = load_trajectory(args.trajectory)
-    ctrl = _make_controller(args)
-    log = fly(ctrl, traj, loops=args.loops, seed=args.seed, progress=not args.no_progress)
+    scene = None
+    if args.scene is not None:
+        from .world import load_scene
+
+        scene = load_scene(args.scene)
+    ctrl = _make_controller(args, scene)
+    log = fly(ctrl, traj, loops=args.loops, seed=args.seed, scene=scene, progress=not args.no_progress)
     m = log.metrics()
     it = m["iteration_ms"]
     rows = [
@@ -126,6 +171,9 @@ def cmd_fly(args) -> int:
         ("real-time factor", f"{m['realtime_factor']:.1f}×"),
         ("diverged", "yes" if m["diverged"] else "no"),
     ]
+    if scene is not None:
+        rows[1:1] = [("scene", scene.name)]
+        rows += [("collisions", str(m["collisions"])), ("min clearance", f"{m['min_clearance_m']:.3f} m")]
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
@@ -152,6 +200,8 @@ def cmd_fly(args) -> int:
                 "iteration_ms": {k: it[k] for k in ("p50", "p99", "max")},
                 "realtime_factor": m["realtime_factor"],
                 "diverged": m["diverged"],
+                **({"scene": scene.name, "collisions": m["collisions"], "min_clearance_m": m["min_clearance_m"]}
+                   if scene is not None else {}),
             },
         )
     return 1 if m["diverged"] else 0
@@ -160,7 +210,7 @@ def cmd_fly(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"fly": cmd_fly, "table3": cmd_table3}[args.command](args)
+        return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles}[args.command](args)
     except (ValueError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")

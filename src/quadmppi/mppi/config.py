@@ -43,6 +43,7 @@ class MPPIConfig:
     c_q: float = 20.0  # attitude weight (on d_q²)
     c_w: float = 20.0  # body-rate weight [s²/rad²]
     c_obs: float = 1e6  # collision cost per colliding state, eq. 22
+    obstacle_margin: float = 0.15  # m, added to the scene's vehicle radius in the rollouts' collision check
     quat_metric: str = "approx"  # "approx" = eq. 21, "angle" = eq. 19
     input_cost: str = "reference"  # ‖u − u_b‖²_R with u_b = 0 ("absolute", eq. 16), hover, or the flat reference input
     tail: str = "reference"  # how the re-sampled nominal is extended past its end: "hold" or the reference input
@@ -61,7 +62,7 @@ class MPPIConfig:
                 raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
         if self.control_period > self.dt:
             raise ValueError(f"control_period = {self.control_period}: must be <= dt = {self.dt}")
-        for name in ("c_p", "c_v", "c_q", "c_w", "c_obs"):
+        for name in ("c_p", "c_v", "c_q", "c_w", "c_obs", "obstacle_margin"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} = {v!r}: must be a finite number >= 0")

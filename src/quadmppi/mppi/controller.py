@@ -47,7 +47,12 @@ class MPPIController:
         self.vehicle = vehicle or VehicleParams.paper_sim()
         self.config = config or MPPIConfig()
         self.scene = scene
-        self._S = scene.packed() if scene is not None else empty_packed(0.25)
+        # The rollouts see every obstacle grown by a safety margin: the plant is not the model.
+        self._S = (
+            scene.replace(vehicle_radius=scene.vehicle_radius + self.config.obstacle_margin).packed()
+            if scene is not None
+            else empty_packed(0.25)
+        )
         self.safe_mode = safe_mode
         v, c = self.vehicle, self.config
         self._P = v.as_array()
@@ -64,6 +69,7 @@ class MPPIController:
         self._delta = np.zeros((c.N, 4))
         self._base = np.zeros((c.N, 4))
         self.last_ess = float("nan")
+        self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(0.0)
         self._warm_up()
 
@@ -96,6 +102,7 @@ class MPPIController:
             self._P, self._C, self._S, x, nominal, self._base, self.state.u_prev, ref.state,
             self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
         )
+        self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
         self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
         nominal += self._delta
         np.clip(nominal, self._lo, self._hi, out=nominal)

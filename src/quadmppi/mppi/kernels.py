@@ -18,6 +18,42 @@ def _clip(v, lo, hi):
     return lo if v < lo else (hi if v > hi else v)
 
 
+@njit(cache=True, inline="always")
+def rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs):
+    """Rollout k of `rollout_costs`: writes noise[k] and costs[k] (doc there).
+
+    The one body of every rollout kernel: the CPU kernel calls it from its prange loop,
+    the CUDA kernel (`quadmppi.mppi.cuda`) from its thread k, so both run the same maths.
+    It uses only scalars, tuples and numeric array indexing, and so compiles unchanged as
+    CUDA device code (Numba-CUDA compiles a called njit function for the device).
+    """
+    N = nominal.shape[0]
+    x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7], x0[8], x0[9], x0[10], x0[11], x0[12])
+    p0, p1, p2, p3 = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
+    s = 0.0
+    for j in range(N):
+        if k == 0:
+            n0 = n1 = n2 = n3 = 0.0
+        else:
+            n0, n1, n2, n3 = normals4(key, k, j, N)
+        u0 = _clip(nominal[j, 0] + std[0] * n0, lo[0], hi[0])
+        u1 = _clip(nominal[j, 1] + std[1] * n1, lo[1], hi[1])
+        u2 = _clip(nominal[j, 2] + std[2] * n2, lo[2], hi[2])
+        u3 = _clip(nominal[j, 3] + std[3] * n3, lo[3], hi[3])
+        noise[k, j, 0] = u0 - nominal[j, 0]
+        noise[k, j, 1] = u1 - nominal[j, 1]
+        noise[k, j, 2] = u2 - nominal[j, 2]
+        noise[k, j, 3] = u3 - nominal[j, 3]
+        fe = feasible_input(P, x[10], x[11], x[12], u0, u1, u2, u3, dt)
+        px, py, pz = x[0], x[1], x[2]
+        x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
+        if segment_in_collision(S, px, py, pz, x[0], x[1], x[2]):
+            s += C[C_OBS]
+        s += tracking_cost(C, x, ref, j + 1) + input_cost(C, u0, u1, u2, u3, base, j, p0, p1, p2, p3)
+        p0, p1, p2, p3 = u0, u1, u2, u3
+    costs[k] = s if math.isfinite(s) else 1e300
+
+
 @njit(cache=True, parallel=True)
 def rollout_costs(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
     """Roll out K perturbed copies of `nominal` (N, 4) from x0 and write their costs.
@@ -28,44 +64,20 @@ def rollout_costs(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key,
     eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R + ‖u_j − u_{j−1}‖²_RΔ,
     plus c_obs when the motion x_j → x_{j+1} touches an obstacle of the packed scene S
     (eq. 22; the whole segment is checked, so a fast rollout cannot tunnel through a wall).
+    The body of the loop is `rollout_one`, shared with the CUDA kernel.
     """
     K = costs.shape[0]
-    N = nominal.shape[0]
     for k in prange(K):
-        x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7], x0[8], x0[9], x0[10], x0[11], x0[12])
-        p0, p1, p2, p3 = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
-        s = 0.0
-        for j in range(N):
-            if k == 0:
-                n0 = n1 = n2 = n3 = 0.0
-            else:
-                n0, n1, n2, n3 = normals4(key, k, j, N)
-            u0 = _clip(nominal[j, 0] + std[0] * n0, lo[0], hi[0])
-            u1 = _clip(nominal[j, 1] + std[1] * n1, lo[1], hi[1])
-            u2 = _clip(nominal[j, 2] + std[2] * n2, lo[2], hi[2])
-            u3 = _clip(nominal[j, 3] + std[3] * n3, lo[3], hi[3])
-            noise[k, j, 0] = u0 - nominal[j, 0]
-            noise[k, j, 1] = u1 - nominal[j, 1]
-            noise[k, j, 2] = u2 - nominal[j, 2]
-            noise[k, j, 3] = u3 - nominal[j, 3]
-            fe = feasible_input(P, x[10], x[11], x[12], u0, u1, u2, u3, dt)
-            px, py, pz = x[0], x[1], x[2]
-            x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
-            if segment_in_collision(S, px, py, pz, x[0], x[1], x[2]):
-                s += C[C_OBS]
-            s += tracking_cost(C, x, ref, j + 1) + input_cost(C, u0, u1, u2, u3, base, j, p0, p1, p2, p3)
-            p0, p1, p2, p3 = u0, u1, u2, u3
-        costs[k] = s if math.isfinite(s) else 1e300
+        rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
 
 
 @njit(cache=True)
-def weighted_update(costs, noise, lam, weights, delta):
-    """Eqs. 4–5: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S; delta = Σ_k ω_k δu^k.
+def softmin_weights(costs, lam, weights):
+    """Eq. 4: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S, written to `weights`.
 
-    Serial over k in a fixed order, so the sum is the same whatever the thread count.
-    Returns the effective sample size 1/Σω².
+    Serial over k in a fixed order. Returns the effective sample size 1/Σω².
     """
-    K, N, M = noise.shape
+    K = costs.shape[0]
     rho = costs[0]
     for k in range(K):
         if costs[k] < rho:
@@ -79,6 +91,18 @@ def weighted_update(costs, noise, lam, weights, delta):
     for k in range(K):
         weights[k] /= eta
         ess += weights[k] * weights[k]
+    return 1.0 / ess
+
+
+@njit(cache=True)
+def weighted_update(costs, noise, lam, weights, delta):
+    """Eqs. 4–5: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S; delta = Σ_k ω_k δu^k.
+
+    Serial over k in a fixed order, so the sum is the same whatever the thread count.
+    Returns the effective sample size 1/Σω².
+    """
+    K, N, M = noise.shape
+    ess = softmin_weights(costs, lam, weights)
     for j in range(N):
         for m in range(M):
             delta[j, m] = 0.0
@@ -88,4 +112,4 @@ def weighted_update(costs, noise, lam, weights, delta):
             for j in range(N):
                 for m in range(M):
                     delta[j, m] += w * noise[k, j, m]
-    return 1.0 / ess
+    return ess

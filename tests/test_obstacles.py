@@ -1,0 +1,92 @@
+"""Obstacles in the MPPI cost (eq. 22) and in the simulator."""
+import json
+
+import numpy as np
+import pytest
+
+import quadmppi as qm
+from quadmppi.cli import main
+from quadmppi.mppi.cost import pack_cost
+from quadmppi.mppi.kernels import rollout_costs
+from quadmppi.mppi.noise import iteration_key
+from quadmppi.world.collision import empty_packed
+
+VEH = qm.VehicleParams.paper_sim()
+
+
+def _costs(scene_packed, x0, nominal, K=16, N=10, dt=0.1):
+    cfg = qm.MPPIConfig().replace(K=K, N=N, dt=dt)
+    ref = np.tile(x0, (N + 1, 1))
+    ref[:, 0:3] += np.arange(N + 1)[:, None] * dt * x0[7:10]  # the reference flies on at the drone's speed
+    noise, costs = np.zeros((K, N, 4)), np.zeros(K)
+    lo = np.array([VEH.thrust_min, -10, -10, -2.0])
+    hi = np.array([VEH.thrust_max, 10, 10, 2.0])
+    rollout_costs(VEH.as_array(), pack_cost(cfg), scene_packed, x0, nominal, np.zeros((N, 4)), nominal[0], ref,
+                  np.zeros(4), lo, hi, dt, iteration_key(0, 0), noise, costs)
+    return costs, cfg.c_obs
+
+
+def test_rollout_through_an_obstacle_costs_at_least_c_obs():
+    # A drone at 12 m/s along x, a 0.1 m thin wall 3 m ahead: every rollout (no noise) flies
+    # through it between two prediction states 1.2 m apart, neither of them in the wall.
+    wall = qm.Scene(boxes=(qm.world.Box(centre=(3.0, 0.0, 3.0), half_extents=(0.05, 5.0, 5.0)),), vehicle_radius=0.1)
+    x0 = np.zeros(13)
+    x0[[2, 3, 7]] = 3.0, 1.0, 12.0
+    nominal = np.tile([VEH.hover_thrust, 0, 0, 0], (10, 1))
+    free, c_obs = _costs(empty_packed(0.1), x0, nominal)
+    hit, _ = _costs(wall.packed(), x0, nominal)
+    # No prediction state lies in the wall …
+    xs = 12.0 * 0.1 * np.arange(11)
+    assert not wall.collides(np.column_stack([xs, np.zeros(11), np.full(11, 3.0)])).any()
+    # … yet the motion crosses it, and the cost says so.
+    assert np.all(hit - free >= c_obs - 1e-6)  # exactly one colliding motion per rollout
+    assert np.all(free < c_obs)
+
+
+@pytest.fixture(scope="module")
+def pillar_run():
+    from quadmppi.experiments.obstacles import run_scene
+
+    return run_scene("pillar", loops=1)
+
+
+def test_mppi_passes_the_pillar_without_collision(pillar_run):
+    run, log, snap = pillar_run
+    scene = qm.scenes.get("pillar")
+    assert run.collisions == 0 and not run.diverged
+    assert run.min_clearance_m > 0.0
+    # It did pass the pillar: from one side of x = 0 to the other, the pillar in between.
+    assert log.state[0, 0] < -9 and log.state[:, 0].max() > 9
+    assert np.all(scene.clearance(log.state[:, :3]) > 0)
+    # The picture's rollouts: some collide (cost ≥ c_obs), some don't.
+    t, paths, costs = snap
+    assert paths.shape[1:] == (qm.experiments.obstacles.obstacle_config().N + 1, 3)
+    assert (costs >= 1e6).any() and (costs < 1e6).any()
+    margin = qm.experiments.obstacles.obstacle_config().obstacle_margin
+    seen = scene.replace(vehicle_radius=scene.vehicle_radius + margin)  # what the rollouts check against
+    hits = seen.segment_collides(paths[:, :-1].reshape(-1, 3), paths[:, 1:].reshape(-1, 3))
+    assert hits.reshape(len(costs), -1).any(axis=1).tolist() == (costs >= 1e6).tolist()
+
+
+def test_a_controller_blind_to_obstacles_collides(pillar_run):
+    scene = qm.scenes.get("pillar")
+    log = qm.sim.fly(qm.SE3Controller(VEH), qm.trajectories.get("pillar_line"), loops=1, scene=scene)
+    assert log.collisions >= 1 and log.min_clearance < 0
+
+
+def test_obstacles_command_json(tmp_path, capsys):
+    js = tmp_path / "obs.json"
+    assert main(["obstacles", "--scene", "pillar", "--json", str(js), "--out", str(tmp_path), "--no-progress"]) == 0
+    (run,) = json.loads(js.read_text())["runs"]
+    assert run["scene"] == "pillar" and run["trajectory"] == "pillar_line" and run["collisions"] == 0
+    assert run["min_clearance_m"] > 0 and run["error_mean_m"] > 0
+    assert (tmp_path / "pillar_rollouts.png").exists() and (tmp_path / "pillar_loops.png").exists()
+    assert "pillar" in capsys.readouterr().out
+
+
+def test_fly_with_a_bad_scene_file_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[[obstacles.cylinder]]\ncentre = [0, 0]\nradius = -1\nz_min = 0\nz_max = 3\n')
+    assert main(["fly", "circle", "--scene", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "radius" in err
