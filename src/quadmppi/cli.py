@@ -63,6 +63,16 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
     o.add_argument("--no-progress", action="store_true", help="no progress bars")
 
+    tm = sub.add_parser("timing", help="Fig. 3: time of one MPPI iteration against K and N")
+    tm.add_argument("--K", type=_positive_int, nargs="+", default=None, help="rollouts (default 128 … 16384)")
+    tm.add_argument("--N", type=_positive_int, nargs="+", default=None, help="prediction steps (default 5 10 15 20 30)")
+    tm.add_argument("--iterations", type=_positive_int, default=200, help="timed iterations per point (default 200)")
+    tm.add_argument("--backend", default="cpu", choices=("cpu", "cuda"))
+    tm.add_argument("--threads", type=_positive_int, default=None, help="Numba threads (default: all cores)")
+    tm.add_argument("--out", type=Path, default=None, help="directory for the Fig. 3 plot")
+    tm.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
+    tm.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     t = sub.add_parser("table3", help="Table III: MPPI, MPC and SE(3) on the four trajectories")
     t.add_argument("--loops", type=_positive_int, default=20, help="loops per run (default 20, as the paper)")
     t.add_argument("--controllers", type=_names(CONTROLLERS), default=list(CONTROLLERS), help="comma-separated (default mppi,mpc,se3)")
@@ -113,6 +123,35 @@ def cmd_obstacles(args) -> int:
                                         "min_clearance_m", "error_mean_m", "error_away_m", "longest_lag_s")}
                                         for r in runs]})
     return 1 if any(r.collisions or r.diverged for r in runs) else 0
+
+
+def cmd_timing(args) -> int:
+    import numba
+
+    from .experiments import timing as tm
+    from .io import write_json
+
+    if args.threads is not None:
+        if args.threads > numba.config.NUMBA_NUM_THREADS:
+            raise ValueError(f"--threads {args.threads}: at most {numba.config.NUMBA_NUM_THREADS} on this machine")
+        numba.set_num_threads(args.threads)
+    Ks, Ns = args.K or tm.DEFAULT_K, args.N or tm.DEFAULT_N
+    device = tm.device_name(args.backend)
+    results = tm.sweep(Ks, Ns, args.iterations, args.backend, progress=not args.no_progress)
+    threads = numba.get_num_threads()
+    print(f"MPPI iteration time, backend {args.backend} ({device}), {threads} threads, {args.iterations} iterations")
+    print(f"{'K':>7s} {'N':>4s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s}")
+    for r in results:
+        mark = "" if r.p99_ms <= 10.0 else "  > 10 ms"
+        print(f"{r.K:7d} {r.N:4d} {r.median_ms:10.3f} {r.p99_ms:8.3f} {r.max_ms:8.3f}{mark}")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        tm.plot_sweep(results, args.out / f"timing_{args.backend}.png", device=device)
+        print(f"wrote {args.out}/timing_{args.backend}.png")
+    if args.json is not None:
+        write_json(args.json, {"backend": args.backend, "device": device, "threads": threads,
+                               "results": [dict(r.__dict__) for r in results]})
+    return 0
 
 
 def cmd_table3(args) -> int:
@@ -210,7 +249,7 @@ def cmd_fly(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles}[args.command](args)
+        return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing}[args.command](args)
     except (ValueError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")

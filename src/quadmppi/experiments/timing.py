@@ -31,6 +31,19 @@ def cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+def device_name(backend: str) -> str:
+    """The CPU's model name, or the CUDA device's name."""
+    if backend == "cuda":
+        try:
+            from numba import cuda
+
+            return str(cuda.get_current_device().name.decode() if isinstance(cuda.get_current_device().name, bytes)
+                       else cuda.get_current_device().name)
+        except Exception as exc:  # no driver, no device: say so rather than fail here
+            return f"CUDA unavailable ({type(exc).__name__})"
+    return cpu_name()
+
+
 def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, backend: str = "cpu",
                    trajectory: str = "circle") -> TimingResult:
     """Median, p99 and max of `MPPIController.step` (Alg. 1 lines 3–18) at K rollouts, N steps.
@@ -60,3 +73,48 @@ def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, back
             times[i - warmup] = dt
     ms = times * 1e3
     return TimingResult(K, N, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()))
+
+
+def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True):
+    """`time_iteration` for every (K, N); a tqdm bar over the grid when `progress`."""
+    grid = [(K, N) for N in Ns for K in Ks]
+    bar = None
+    if progress:
+        import sys
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(grid), file=sys.stderr, unit="config", desc=f"timing ({backend})")
+    out = []
+    try:
+        for K, N in grid:
+            if bar is not None:
+                bar.set_postfix_str(f"K={K} N={N}")
+            out.append(time_iteration(K, N, iterations=iterations, backend=backend))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return out
+
+
+def plot_sweep(results, path, device: str = "", budget_ms: float = 10.0) -> None:
+    """Fig. 3: iteration time against K, one line per N, with the 10 ms budget of 100 Hz."""
+    from ..plots import _save, plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for N in sorted({r.N for r in results}):
+        rs = sorted((r for r in results if r.N == N), key=lambda r: r.K)
+        ks = [r.K for r in rs]
+        ax.plot(ks, [r.median_ms for r in rs], "o-", ms=3, label=f"N = {N} (median)")
+        ax.fill_between(ks, [r.median_ms for r in rs], [r.p99_ms for r in rs], alpha=0.15)
+    ax.axhline(budget_ms, color="k", ls="--", lw=1, label="10 ms (100 Hz)")
+    ax.set_xscale("log", base=2)
+    ax.set_yscale("log")
+    ax.set_xlabel("rollouts K")
+    ax.set_ylabel("iteration time [ms] (band: median to p99)")
+    ax.set_title(f"MPPI iteration (Alg. 1 lines 3–18){': ' + device if device else ''}")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    _save(fig, path)
