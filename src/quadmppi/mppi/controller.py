@@ -43,7 +43,11 @@ class MPPIController:
         config: MPPIConfig | None = None,
         scene=None,
         safe_mode: bool = False,
+        backend: str = "cpu",
     ) -> None:
+        if backend not in ("cpu", "cuda"):
+            raise ValueError(f"backend = {backend!r}: expected one of cpu, cuda")
+        self.backend = backend
         self.vehicle = vehicle or VehicleParams.paper_sim()
         self.config = config or MPPIConfig()
         self.scene = scene
@@ -71,6 +75,11 @@ class MPPIController:
         self.last_ess = float("nan")
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(0.0)
+        self._cuda = None  # backend "cuda": the rollouts and eq. 5 on the GPU (mppi/cuda.py)
+        if backend == "cuda":
+            from .cuda import CudaRollouts  # imports numba.cuda: only when asked for
+
+            self._cuda = CudaRollouts(self._P, self._C, self._S, self._std, self._lo, self._hi, c.dt, c.K, c.N)
         self._warm_up()
 
     # -- public interface -------------------------------------------------------------
@@ -98,12 +107,18 @@ class MPPIController:
         else:
             self._base[:] = ref_u
         key = iteration_key(c.seed, self.state.iteration)
-        rollout_costs(
-            self._P, self._C, self._S, x, nominal, self._base, self.state.u_prev, ref.state,
-            self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
-        )
+        if self._cuda is not None:
+            self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs)
+        else:
+            rollout_costs(
+                self._P, self._C, self._S, x, nominal, self._base, self.state.u_prev, ref.state,
+                self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
+            )
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
-        self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
+        if self._cuda is not None:
+            self.last_ess = self._cuda.update(self._costs, c.lam, self._weights, self._delta)
+        else:
+            self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
         nominal += self._delta
         np.clip(nominal, self._lo, self._hi, out=nominal)
         cmd = self._output(x, nominal[0])
@@ -163,6 +178,11 @@ class MPPIController:
         x = np.zeros(13)
         x[3] = 1.0
         ref = np.tile(x, (self.config.N + 1, 1))
+        if self._cuda is not None:
+            self._cuda.rollouts(x, self.state.nominal.copy(), self._base, self.state.u_prev, ref, iteration_key(0, 0),
+                                self._costs)
+            self._cuda.update(self._costs, self.config.lam, self._weights, self._delta)
+            return
         rollout_costs(
             self._P, self._C, self._S, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
             self._std, self._lo, self._hi, self.config.dt, iteration_key(0, 0), self._noise, self._costs,
