@@ -30,7 +30,7 @@ from quadmppi.io import write_json
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.controller import MPPIController
 from quadmppi.mppi.kernels import rollout_costs, weighted_update
-from quadmppi.mppi.noise import iteration_key
+from quadmppi.mppi.noise import NORMALS, iteration_key
 
 SIGMA = (4.0, 1.0, 1.0, 0.5)
 CASES = {  # name: (scene, position, velocity): the obstacle cases skim an obstacle's edge
@@ -66,7 +66,7 @@ def equivalence(K: int = 1024, N: int = 15, steps: int = 20) -> dict:
         x0, nominal, base, u_prev, ref = _inputs(ctrl, cfg, pos, vel, seed=i)
         key = iteration_key(3, 7)
         noise, costs = np.zeros((K, N, 4)), np.zeros(K)
-        rollout_costs(ctrl._P, ctrl._C, ctrl._S, x0, nominal, base, u_prev, ref, ctrl._std, ctrl._lo, ctrl._hi,
+        rollout_costs(ctrl._P, ctrl._C, ctrl._S, NORMALS, x0, nominal, base, u_prev, ref, ctrl._std, ctrl._lo, ctrl._hi,
                       cfg.dt, key, noise, costs)
         w, delta = np.zeros(K), np.zeros((N, 4))
         ess = weighted_update(costs, noise, cfg.lam, w, delta)

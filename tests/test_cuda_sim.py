@@ -28,7 +28,7 @@ from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.controller import MPPIController
 from quadmppi.mppi.cost import C_OBS
 from quadmppi.mppi.kernels import rollout_costs, weighted_update
-from quadmppi.mppi.noise import iteration_key
+from quadmppi.mppi.noise import NORMALS, iteration_key
 
 HELPER = Path(__file__).with_name("cuda_sim_check.py")
 SIGMA = (4.0, 1.0, 1.0, 0.5)  # wide noise, so that the rollouts spread across the obstacle's edge
@@ -65,7 +65,7 @@ def _case(scene_name, K, N, pos, vel, seed):
         c[f"S{i}"] = a
     # The CPU kernels, compiled, in this process.
     noise, costs = np.zeros((K, N, 4)), np.zeros(K)
-    rollout_costs(ctrl._P, ctrl._C, ctrl._S, x0, nominal, base, c["u_prev"], ref, ctrl._std, ctrl._lo, ctrl._hi,
+    rollout_costs(ctrl._P, ctrl._C, ctrl._S, NORMALS, x0, nominal, base, c["u_prev"], ref, ctrl._std, ctrl._lo, ctrl._hi,
                   cfg.dt, iteration_key(3, 7), noise, costs)
     weights, delta = np.zeros(K), np.zeros((N, 4))
     ess = weighted_update(costs, noise, cfg.lam, weights, delta)

@@ -7,7 +7,7 @@ import pytest
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.cost import quat_distance
 from quadmppi.mppi.kernels import weighted_update
-from quadmppi.mppi.noise import iteration_key, normals4
+from quadmppi.mppi.noise import NORMALS, iteration_key, normals4
 
 
 def _axis_angle(axis, angle):
@@ -69,15 +69,31 @@ def test_weights_uniform_for_equal_costs():
 
 def test_noise_is_standard_normal_and_independent():
     key = iteration_key(5, 17)
-    x = np.array([normals4(key, k, j, 15) for k in range(2000) for j in range(15)])
+    x = np.array([normals4(NORMALS, key, k, j, 15) for k in range(2000) for j in range(15)])
     assert abs(x.mean()) < 0.01
     assert x.std() == pytest.approx(1.0, abs=0.01)
     c = np.corrcoef(x.T)
     assert np.abs(c - np.eye(4)).max() < 0.02
+    # Successive steps of a rollout and neighbouring rollouts are uncorrelated too.
+    y = x.reshape(2000, 15, 4)
+    assert abs(np.corrcoef(y[:, :-1].ravel(), y[:, 1:].ravel())[0, 1]) < 0.02
+    assert abs(np.corrcoef(y[:-1].ravel(), y[1:].ravel())[0, 1]) < 0.02
+    # The empirical distribution is the normal one (Kolmogorov–Smirnov distance).
+    s = np.sort(x.ravel())
+    cdf = 0.5 * (1 + np.vectorize(math.erf)(s / math.sqrt(2)))
+    assert np.max(np.abs(cdf - np.arange(1, len(s) + 1) / len(s))) < 0.01
     # A different iteration gives different numbers; the same key gives the same ones.
-    y = np.array(normals4(iteration_key(5, 18), 0, 0, 15))
-    assert not np.allclose(y, x[0])
-    np.testing.assert_array_equal(np.array(normals4(key, 0, 0, 15)), x[0])
+    z = np.array(normals4(NORMALS, iteration_key(5, 18), 0, 0, 15))
+    assert not np.allclose(z, x[0])
+    np.testing.assert_array_equal(np.array(normals4(NORMALS, key, 0, 0, 15)), x[0])
+
+
+def test_normal_table_is_standard():
+    assert len(NORMALS) == 1 << 16
+    assert NORMALS.mean() == pytest.approx(0.0, abs=1e-15)
+    assert np.mean(NORMALS**2) == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(NORMALS) > 0)  # quantiles, increasing
+    np.testing.assert_allclose(NORMALS, -NORMALS[::-1], atol=1e-15)  # symmetric
 
 
 def test_config_paper_is_table_ii():
@@ -97,3 +113,45 @@ def test_config_paper_is_table_ii():
 def test_config_rejects_bad_values_naming_the_field(change, field):
     with pytest.raises(ValueError, match=rf"^{field} = "):
         MPPIConfig().replace(**change)
+
+
+def test_fast_math_kernel_matches_the_exact_kernel():
+    """The rollout kernel is compiled with FMA contraction and reassociation (not "no NaN");
+    against the same function compiled with exact IEEE arithmetic the costs agree to 1e-12."""
+    import numba
+
+    import quadmppi as qm
+    from quadmppi.mppi.cost import pack_cost
+    from quadmppi.mppi.kernels import rollout_costs
+    from quadmppi.mppi.noise import NORMALS
+    from quadmppi.world.collision import empty_packed
+
+    exact = numba.njit(rollout_costs.py_func)
+    veh, cfg = qm.VehicleParams.paper_sim(), MPPIConfig().replace(K=128)
+    traj = qm.trajectories.get("line")
+    ref = traj.sample(0.3 + np.arange(cfg.N + 1) * cfg.dt)
+    x0 = ref.state[0] + np.r_[0.2, -0.1, 0.1, np.zeros(10)]
+    nominal = np.column_stack([ref.thrust, ref.body_rates])[: cfg.N]
+    lo = np.array([veh.thrust_min, -10, -10, -2.0])
+    hi = np.array([veh.thrust_max, 10, 10, 2.0])
+    out = []
+    for f in (rollout_costs, exact):
+        noise, costs = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K)
+        f(veh.as_array(), pack_cost(cfg), empty_packed(0.25), NORMALS, x0, nominal, nominal, nominal[0], ref.state,
+          np.sqrt(cfg.sigma), lo, hi, cfg.dt, iteration_key(1, 2), noise, costs)
+        out.append((noise, costs))
+    np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12)
+    np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12, atol=1e-14)
+    # Non-finite rollouts get no weight, and all of them non-finite still give finite weights.
+    noise, costs = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K)
+    bad = x0.copy()
+    bad[7] = 1e308
+    rollout_costs(veh.as_array(), pack_cost(cfg), empty_packed(0.25), NORMALS, bad, nominal, nominal, nominal[0],
+                  ref.state, np.sqrt(cfg.sigma), lo, hi, cfg.dt, iteration_key(1, 2), noise, costs)
+    assert not np.any(costs < 1e300)
+    w, delta = np.zeros(cfg.K), np.zeros((cfg.N, 4))
+    weighted_update(costs, noise, 100.0, w, delta)
+    assert np.all(np.isfinite(w)) and w.sum() == pytest.approx(1.0) and np.all(np.isfinite(delta))
+    costs[5] = 3.0
+    weighted_update(costs, noise, 100.0, w, delta)
+    assert w[5] == pytest.approx(1.0)

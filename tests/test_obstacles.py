@@ -8,7 +8,7 @@ import quadmppi as qm
 from quadmppi.cli import main
 from quadmppi.mppi.cost import pack_cost
 from quadmppi.mppi.kernels import rollout_costs
-from quadmppi.mppi.noise import iteration_key
+from quadmppi.mppi.noise import NORMALS, iteration_key
 from quadmppi.world.collision import empty_packed
 
 VEH = qm.VehicleParams.paper_sim()
@@ -21,7 +21,7 @@ def _costs(scene_packed, x0, nominal, K=16, N=10, dt=0.1):
     noise, costs = np.zeros((K, N, 4)), np.zeros(K)
     lo = np.array([VEH.thrust_min, -10, -10, -2.0])
     hi = np.array([VEH.thrust_max, 10, 10, 2.0])
-    rollout_costs(VEH.as_array(), pack_cost(cfg), scene_packed, x0, nominal, np.zeros((N, 4)), nominal[0], ref,
+    rollout_costs(VEH.as_array(), pack_cost(cfg), scene_packed, NORMALS, x0, nominal, np.zeros((N, 4)), nominal[0], ref,
                   np.zeros(4), lo, hi, dt, iteration_key(0, 0), noise, costs)
     return costs, cfg.c_obs
 

@@ -6,14 +6,15 @@ The driver (this file without --part; standard library only) runs each part in i
 process, under the interpreter that has that peer installed, and merges what they report:
 
 - part `torch` (`--torch-python`, default .venv-peers/bin/python): the agreement check of
-  the torch model with quadmppi's (float64), then for each (K, N): quadmppi's
-  `MPPIController.step`, pytorch-mppi float32, pytorch-mppi float64;
+  the torch model with quadmppi's (float64), then for each (K, N) pytorch-mppi eager and
+  with torch.compile, float32 and float64;
 - part `jax` (`--jax-python`, default .venv-peers-jax/bin/python: jax-mppi needs
-  Python >= 3.12), once per dtype: for each (K, N) quadmppi's step, then jax-mppi (jitted);
-  the float64 process also runs the agreement check.
+  Python >= 3.12), once per dtype: for each (K, N) jax-mppi (jitted); the float64 process
+  also runs the agreement check.
 
-Each peer's ratio is against quadmppi timed in the same process, just before it, on the
-same inputs. Writes results.json and results.md beside this file and prints the table.
+Each peer row is timed together with quadmppi's `MPPIController.step` in the same
+process, on the same inputs, in alternating blocks (`common.time_paired`), and its
+ratio is against that quadmppi timing. Writes results.json and results.md beside this file and prints the table.
 """
 from __future__ import annotations
 
@@ -45,15 +46,20 @@ def part_torch(args) -> dict:
     out["check"] = torch_peer.check(common.problem(*SIZES[0]))
     rows = []
     for K, N in args.sizes:
-        base = common.time_quadmppi(K, N, args.iters, args.warmup)
-        rows.append(base)
-        for name, dt in (("float32", torch.float32), ("float64", torch.float64)):
-            def make(veh, cfg, dt=dt):
-                return torch_peer.TorchPeer(common.Problem.from_quadmppi(veh, cfg), veh, cfg, dt).step
+        variants = [(False, "float32"), (False, "float64")]
+        if not args.no_torch_compile:
+            variants += [(True, "float32"), (True, "float64")]
+        for compiled, name in variants:
+            dt = getattr(torch, name)
 
-            row = common.time_controller(make, K, N, args.iters, args.warmup)
-            row.update(impl="pytorch-mppi", dtype=name, baseline_median_ms=base["median_ms"],
-                       baseline_p99_ms=base["p99_ms"])
+            def make(veh, cfg, dt=dt, compiled=compiled):
+                prob = common.Problem.from_quadmppi(veh, cfg)
+                return torch_peer.TorchPeer(prob, veh, cfg, dt, compile=compiled).step
+
+            t0 = time.time()
+            row = common.time_paired(make, K, N, args.iters, args.warmup)
+            row.update(impl="pytorch-mppi", variant="torch.compile" if compiled else "eager", dtype=name,
+                       wall_s_with_warmup=round(time.time() - t0, 1))
             rows.append(row)
             _progress(row)
     out["rows"] = rows
@@ -75,15 +81,12 @@ def part_jax(args) -> dict:
         out["check"] = jax_peer.check(common.problem(*SIZES[0]), veh, cfg)
     rows = []
     for K, N in args.sizes:
-        base = common.time_quadmppi(K, N, args.iters, args.warmup)
-        rows.append(base)
-
         def make(veh, cfg):
             return jax_peer.JaxPeer(common.Problem.from_quadmppi(veh, cfg), veh, cfg).step
 
-        row = common.time_controller(make, K, N, args.iters, args.warmup)
-        row.update(impl="jax-mppi", dtype=args.dtype, baseline_median_ms=base["median_ms"],
-                   baseline_p99_ms=base["p99_ms"])
+        t0 = time.time()
+        row = common.time_paired(make, K, N, args.iters, args.warmup)
+        row.update(impl="jax-mppi", variant="jit", dtype=args.dtype, wall_s_with_warmup=round(time.time() - t0, 1))
         rows.append(row)
         _progress(row)
     out["rows"] = rows
@@ -97,7 +100,7 @@ def _numba_threads():
 
 
 def _progress(row):
-    print(f"  {row['impl']:<13} {row['dtype']:<8} K={row['K']:<5} N={row['N']:<3} "
+    print(f"  {row['impl'] + (' compiled' if row.get('variant') == 'torch.compile' else ''):<22} {row['dtype']:<8} K={row['K']:<5} N={row['N']:<3} "
           f"median {row['median_ms']:8.2f} ms  (quadmppi {row['baseline_median_ms']:.2f} ms)",
           file=sys.stderr, flush=True)
 
@@ -109,7 +112,8 @@ def run_part(python: str, part: list[str], args) -> tuple[dict | None, str | Non
         return None, f"{python} not found (the venv was not created: see run.sh's output)"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "part.json"
-        cmd = [python, str(Path(__file__)), *part, "--out", str(out), "--iters", str(args.iters),
+        extra = ["--no-torch-compile"] if args.no_torch_compile else []
+        cmd = [python, str(Path(__file__)), *part, *extra, "--out", str(out), "--iters", str(args.iters),
                "--warmup", str(args.warmup), "--threads", str(args.threads),
                "--sizes", *(f"{K}x{N}" for K, N in args.sizes)]
         print("+ " + " ".join(cmd[1:]), file=sys.stderr, flush=True)
@@ -135,31 +139,26 @@ def cpu_name() -> str:
 
 
 def table(rows: list[dict]) -> list[str]:
-    head = ("| peer | dtype | K | N | median ms | p99 ms | quadmppi median ms (same process) "
+    head = ("| peer | dtype | K | N | median ms | p99 ms | quadmppi median ms | quadmppi p99 ms "
             "| ratio peer/quadmppi (median) | ratio (p99) |")
-    lines = [head, "|" + "---|" * 9]
-    for r in rows:
-        if r["impl"] == "quadmppi":
-            ratio = ratio99 = "1 (baseline)"
-            base = f"{r['median_ms']:.2f}"
-        else:
-            ratio = f"{r['median_ms'] / r['baseline_median_ms']:.1f}"
-            ratio99 = f"{r['p99_ms'] / r['baseline_p99_ms']:.1f}"
-            base = f"{r['baseline_median_ms']:.2f}"
-        lines.append(f"| {r['label']} | {r['dtype']} | {r['K']} | {r['N']} | {r['median_ms']:.2f} | "
-                     f"{r['p99_ms']:.2f} | {base} | {ratio} | {ratio99} |")
+    lines = [head, "|" + "---|" * 10]
+    for r in sorted(rows, key=lambda r: (r["K"], r["N"])):
+        lines.append(
+            f"| {r['label']} | {r['dtype']} | {r['K']} | {r['N']} | {r['median_ms']:.2f} | {r['p99_ms']:.2f} | "
+            f"{r['baseline_median_ms']:.2f} | {r['baseline_p99_ms']:.2f} | "
+            f"{r['median_ms'] / r['baseline_median_ms']:.1f} | {r['p99_ms'] / r['baseline_p99_ms']:.1f} |")
     return lines
 
 
 def verdicts(rows: list[dict]) -> list[dict]:
     out = []
     for K, N in sorted({(r["K"], r["N"]) for r in rows}):
-        peers = [r for r in rows if r["impl"] != "quadmppi" and (r["K"], r["N"]) == (K, N)]
+        peers = [r for r in rows if (r["K"], r["N"]) == (K, N)]
         if not peers:
             continue
         best = min(peers, key=lambda r: r["median_ms"])
         ratio = best["median_ms"] / best["baseline_median_ms"]
-        out.append({"K": K, "N": N, "fastest_peer": f"{best['impl']} {best['dtype']}",
+        out.append({"K": K, "N": N, "fastest_peer": f"{best['label']} {best['dtype']}",
                     "fastest_peer_median_ms": best["median_ms"], "quadmppi_median_ms": best["baseline_median_ms"],
                     "ratio": ratio, "target": TARGET, "met": bool(ratio >= TARGET)})
     return out
@@ -169,6 +168,53 @@ def write_whole(path: Path, text: str) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def git_state() -> dict:
+    """The checkout quadmppi was timed from: HEAD and the source files changed on top of it."""
+    def git(*a):
+        p = subprocess.run(["git", *a], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        return p.stdout if p.returncode == 0 else None
+
+    head, status = git("rev-parse", "HEAD"), git("status", "--porcelain", "--", "src")
+    return {"head": head.strip() if head else None,
+            "src_changes": [line[3:] for line in status.splitlines() if line.strip()] if status else []}
+
+
+def render(result: dict) -> str:
+    """results.md from the result dict (also: `bench.py --render` from results.json)."""
+    load0, load1 = result["machine"]["loadavg_start"], result["machine"]["loadavg_end"]
+    g = result.get("git") or {}
+    src = (f"quadmppi from commit {g['head'][:10]}"
+           + (f" plus uncommitted changes to {', '.join(g['src_changes'])}" if g.get("src_changes") else "")
+           + (f" ({g['note']})" if g.get("note") else "") + ". ") if g.get("head") else ""
+    md = ["# quadmppi vs peer MPPI libraries (generated by bench.py)", "",
+          f"Machine: {result['machine']['cpu']}, {result['machine']['cores']} cores (shared; load average "
+          f"{load0[0]:.2f} at start, {load1[0]:.2f} at end). {src}"
+          f"Each row: a peer and quadmppi's `MPPIController.step` in one process, {result['warmup']} warm-up "
+          f"iterations each, then the same {result['iters']} (t, state) pairs in alternating blocks of 10, "
+          f"each after one untimed iteration (so both see the same load); an iteration includes sampling "
+          f"the reference window. torch with {result['threads']} threads; trajectory `circle`; quadmppi "
+          f"`MPPIConfig()` with K, N set (dt = 0.05 s), float64.", ""]
+    md += table(result["rows"]) + [""]
+    for v in result["target"]:
+        md.append(f"- K = {v['K']}, N = {v['N']}: fastest peer {v['fastest_peer']} "
+                  f"{v['fastest_peer_median_ms']:.2f} ms vs quadmppi {v['quadmppi_median_ms']:.2f} ms: "
+                  f"{v['ratio']:.1f}× (target ≥ {TARGET:.0f}×: {'met' if v['met'] else 'NOT met'})")
+    md.append("")
+    md.append("Versions:")
+    for p in result["parts"]:
+        md.append(f"- {p['part']} process: " + ", ".join(f"{k} {v}" for k, v in p["versions"].items()))
+    for p in result["parts"]:
+        if "check" in p:
+            c = p["check"]
+            md.append(f"- agreement check ({p['part']}, float64, {c['cases']} random states/inputs, "
+                      f"{c['cases_with_a_saturated_rotor']} with a clipped rotor, plus one whole-rollout cost): "
+                      f"max relative difference {c['max_rel']:.1e} "
+                      f"({'< 1e-9: same problem' if c['ok_1e-9'] else 'FAILED'})")
+    for k, why in result["install_or_run_problems"].items():
+        md.append(f"- {k}: not measured: {why}")
+    return "\n".join(md) + "\n"
 
 
 def driver(args) -> int:
@@ -194,11 +240,15 @@ def driver(args) -> int:
     rows = []
     for rep in parts:
         for r in rep["rows"]:
-            label = r["impl"] if r["impl"] != "quadmppi" else f"quadmppi (in the {rep['part']} process)"
+            if r.get("variant") == "torch.compile":
+                label = f"{r['impl']} + torch.compile"
+            else:
+                label = r["impl"]
             rows.append({**r, "label": label, "part": rep["part"]})
     result = {
         "what": "one control iteration (reference window + controller) on the paper's quadrotor problem; "
-                "ratios against quadmppi's MPPIController.step timed in the same process on the same inputs",
+                "each peer row is timed together with quadmppi's MPPIController.step (baseline_*) in one "
+                "process, on the same inputs, in alternating blocks of iterations",
         "machine": {"cpu": cpu_name(), "cores": os.cpu_count(), "loadavg_start": load0,
                     "loadavg_end": os.getloadavg()},
         "trajectory": "circle",
@@ -208,33 +258,12 @@ def driver(args) -> int:
         "rows": rows,
         "target": verdicts(rows),
         "seconds": round(time.time() - t0, 1),
+        "git": git_state(),
     }
-    lines = table(rows)
-    md = ["# quadmppi vs peer MPPI libraries (generated by bench.py)", "",
-          f"Machine: {result['machine']['cpu']}, {result['machine']['cores']} cores (shared; load average "
-          f"{load0[0]:.2f} at start, {result['machine']['loadavg_end'][0]:.2f} at end). "
-          f"{args.iters} timed iterations after {args.warmup} warm-up, per row; torch with "
-          f"{args.threads} threads; trajectory `circle`; quadmppi `MPPIConfig()` with K, N set (dt = 0.05 s).", ""]
-    md += lines + [""]
-    for v in result["target"]:
-        md.append(f"- K = {v['K']}, N = {v['N']}: fastest peer {v['fastest_peer']} "
-                  f"{v['fastest_peer_median_ms']:.2f} ms vs quadmppi {v['quadmppi_median_ms']:.2f} ms: "
-                  f"{v['ratio']:.1f}× (target ≥ {TARGET:.0f}×: {'met' if v['met'] else 'NOT met'})")
-    md.append("")
-    md.append("Versions:")
-    for p in parts:
-        md.append(f"- {p['part']} process: " + ", ".join(f"{k} {v}" for k, v in p["versions"].items()))
-    for p in parts:
-        if "check" in p:
-            c = p["check"]
-            md.append(f"- agreement check ({p['part']}, float64, {c['cases']} random states/inputs, "
-                      f"{c['cases_with_a_saturated_rotor']} with a clipped rotor, plus one whole-rollout cost): "
-                      f"max relative difference {c['max_rel']:.1e} ({'< 1e-9: same problem' if c['ok_1e-9'] else 'FAILED'})")
-    for k, why in problems.items():
-        md.append(f"- {k}: not measured: {why}")
     write_whole(HERE / "results.json", json.dumps(result, indent=2) + "\n")
-    write_whole(HERE / "results.md", "\n".join(md) + "\n")
-    print("\n".join(md))
+    md = render(result)
+    write_whole(HERE / "results.md", md)
+    print(md, end="")
     return 0 if rows else 1
 
 
@@ -251,8 +280,15 @@ def main(argv=None) -> int:
     ap.add_argument("--jax-python", default=str(ROOT / ".venv-peers-jax" / "bin" / "python"))
     ap.add_argument("--jax-skip-reason", default="", help="record this instead of running the jax parts")
     ap.add_argument("--no-jax", action="store_true")
+    ap.add_argument("--no-torch-compile", action="store_true", help="skip the torch.compile rows")
+    ap.add_argument("--render", action="store_true", help="rewrite results.md from results.json; run nothing")
     args = ap.parse_args(argv)
     args.sizes = [tuple(int(v) for v in s.lower().split("x")) for s in args.sizes]
+    if args.render:
+        md = render(json.loads((HERE / "results.json").read_text()))
+        write_whole(HERE / "results.md", md)
+        print(md, end="")
+        return 0
     if args.part is None:
         return driver(args)
     sys.path.insert(0, str(HERE))

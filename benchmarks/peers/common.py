@@ -9,6 +9,7 @@ controller, get the input back as a numpy array.
 """
 from __future__ import annotations
 
+import inspect
 import time
 
 import numpy as np
@@ -49,33 +50,54 @@ def state_sequence(n: int, control_period: float, mass: float, seed: int = 1):
     return t, x
 
 
-def time_controller(make_step, K: int, N: int, iters: int, warmup: int) -> dict:
-    """Median/p99/mean [ms] of `step(t, state, traj) -> u (4,)` over `iters` after `warmup`.
+def _summary(ms: np.ndarray) -> dict:
+    return {"median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
+            "mean_ms": float(ms.mean()), "min_ms": float(ms.min())}
 
-    `make_step(vehicle, config)` builds a fresh controller and returns its step function.
+
+def _limits(veh):
+    lo = np.array([veh.thrust_min, -veh.omega_xy_max, -veh.omega_xy_max, -veh.omega_z_max])
+    hi = np.array([veh.thrust_max, veh.omega_xy_max, veh.omega_xy_max, veh.omega_z_max])
+    return lo, hi
+
+
+def time_paired(make_peer, K: int, N: int, iters: int, warmup: int, block: int = 10) -> dict:
+    """Time a peer and quadmppi's `MPPIController.step` side by side, in alternating blocks.
+
+    `make_peer(vehicle, config)` builds a fresh peer controller and returns its
+    `step(t, state, trajectory) -> u (4,)`. Both controllers are warmed up (`warmup`
+    iterations each: compilation, caches), then run the same `iters` (t, state) pairs,
+    `block` iterations of one, then `block` of the other, so that both see the same load
+    on a shared machine; each block starts with one untimed iteration. Returns the peer's median/p99/mean/min [ms] and quadmppi's as
+    `baseline_*`.
     """
     veh, cfg = vehicle_config(K, N)
     traj = qm.trajectories.get(TRAJECTORY)
-    step = make_step(veh, cfg)
+    steps = {"peer": make_peer(veh, cfg), "quadmppi": quadmppi_step(veh, cfg)}
     ts, xs = state_sequence(warmup + iters, cfg.control_period, veh.mass)
-    ms = np.empty(iters)
-    u = None
-    for i in range(warmup + iters):
-        t0 = time.perf_counter()
-        u = step(float(ts[i]), xs[i], traj)
-        dt = time.perf_counter() - t0
-        if i >= warmup:
-            ms[i - warmup] = dt * 1e3
-    u = np.asarray(u, dtype=np.float64)
-    lo = np.array([veh.thrust_min, -veh.omega_xy_max, -veh.omega_xy_max, -veh.omega_z_max])
-    hi = -lo
-    hi[0] = veh.thrust_max
-    return {
-        "K": K, "N": N, "iters": iters, "warmup": warmup,
-        "median_ms": float(np.median(ms)), "p99_ms": float(np.percentile(ms, 99)),
-        "mean_ms": float(ms.mean()), "min_ms": float(ms.min()),
-        "last_u": u.tolist(), "last_u_ok": bool(np.all(np.isfinite(u)) and np.all(u >= lo - 1e-6) and np.all(u <= hi + 1e-6)),
-    }
+    ms = {name: np.empty(iters) for name in steps}
+    last = {}
+    for name, step in steps.items():
+        for i in range(warmup):
+            step(float(ts[i]), xs[i], traj)
+    for b0 in range(0, iters, block):
+        for name, step in steps.items():
+            # One untimed iteration first (on the block's first pair), so that no timing
+            # includes waking this library's threads after the other one ran.
+            step(float(ts[warmup + b0]), xs[warmup + b0], traj)
+            for i in range(b0, min(b0 + block, iters)):
+                t0 = time.perf_counter()
+                u = step(float(ts[warmup + i]), xs[warmup + i], traj)
+                ms[name][i] = (time.perf_counter() - t0) * 1e3
+            last[name] = np.asarray(u, dtype=np.float64)
+    lo, hi = _limits(veh)
+    row = {"K": K, "N": N, "iters": iters, "warmup": warmup, "block": block, **_summary(ms["peer"])}
+    row.update({f"baseline_{k}": v for k, v in _summary(ms["quadmppi"]).items()})
+    for name, u in last.items():
+        key = "last_u" if name == "peer" else "baseline_last_u"
+        row[key] = u.tolist()
+        row[key + "_ok"] = bool(np.all(np.isfinite(u)) and np.all(u >= lo - 1e-4) and np.all(u <= hi + 1e-4))
+    return row
 
 
 def quadmppi_step(veh, cfg):
@@ -87,12 +109,6 @@ def quadmppi_step(veh, cfg):
         return ctrl.step(t, x, trajectory).as_array()
 
     return step
-
-
-def time_quadmppi(K: int, N: int, iters: int, warmup: int) -> dict:
-    row = time_controller(quadmppi_step, K, N, iters, warmup)
-    row.update(impl="quadmppi", dtype="float64")
-    return row
 
 
 # -- agreement with quadmppi's own model and cost ------------------------------------------
@@ -138,8 +154,23 @@ def quadmppi_nominal_cost(veh, cfg, x0, nominal, base, u_prev, ref) -> float:
     prob = Problem.from_quadmppi(veh, cfg)
     noise = np.zeros((1, cfg.N, 4))
     costs = np.zeros(1)
-    rollout_costs(veh.as_array(), pack_cost(cfg), empty_packed(0.25), x0, nominal, base, u_prev, ref,
-                  np.sqrt(prob.sigma), prob.u_min, prob.u_max, cfg.dt, iteration_key(0, 0), noise, costs)
+    known = {
+        "P": veh.as_array(), "C": pack_cost(cfg), "S": empty_packed(0.25), "x0": x0, "nominal": nominal,
+        "base": base, "u_prev": u_prev, "ref": ref, "std": np.sqrt(prob.sigma), "lo": prob.u_min,
+        "hi": prob.u_max, "dt": cfg.dt, "key": iteration_key(0, 0), "noise": noise, "costs": costs,
+    }
+    try:  # the noise table of the table-based generator, where the kernel takes one
+        from quadmppi.mppi.noise import NORMALS
+
+        known["Z"] = NORMALS
+    except ImportError:
+        pass
+    # By name, so that the check follows the kernel's signature as quadmppi's own code does.
+    names = list(inspect.signature(getattr(rollout_costs, "py_func", rollout_costs)).parameters)
+    missing = [n for n in names if n not in known]
+    if missing:
+        raise RuntimeError(f"quadmppi.mppi.kernels.rollout_costs takes {missing}: update common.py")
+    rollout_costs(*(known[n] for n in names))
     return float(costs[0])
 
 

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Peer benchmark: quadmppi vs pytorch-mppi and jax-mppi on the same quadrotor problem.
 # Creates the venvs if missing, installs the peers, runs bench.py once (a few minutes on
-# 2 cores) and writes benchmarks/peers/results.{json,md}. Arguments go to bench.py.
+# 2 cores) and writes benchmarks/peers/results.{json,md}. Arguments go to bench.py;
+# `run.sh --install-only` stops after the installs.
 #
 #   .venv-peers      Python 3.11 (PEERS_PYTHON, default python3): quadmppi + `.[peers]`,
 #                    torch pinned to 2.13.0 first (the CPU wheel this machine keeps on disk;
@@ -18,6 +19,8 @@ cd "$ROOT" || exit 1
 TV=.venv-peers
 JV=.venv-peers-jax
 LOG=$(mktemp -d)
+INSTALL_ONLY=0
+if [ "${1:-}" = "--install-only" ]; then INSTALL_ONLY=1; shift; fi
 
 say() { printf '[peers] %s\n' "$*" >&2; }
 
@@ -68,4 +71,9 @@ if ! "$JV/bin/python" -c "import jax, jax_mppi, quadmppi" 2>/dev/null; then
     fi
 fi
 
+if [ "$INSTALL_ONLY" = 1 ]; then
+    say "installed: $("$TV/bin/python" -c 'import torch, importlib.metadata as m; print("torch", torch.__version__, "pytorch-mppi", m.version("pytorch-mppi"))')"
+    "$JV/bin/python" -c 'import importlib.metadata as m; print("[peers] installed: jax", m.version("jax"), "jax-mppi", m.version("jax-mppi"))' >&2 2>/dev/null || true
+    exit 0
+fi
 exec "$TV/bin/python" benchmarks/peers/bench.py "${JAX_ARGS[@]}" "$@"

@@ -19,7 +19,7 @@ from problem import Model, torch_ops
 class TorchPeer:
     name = "pytorch-mppi"
 
-    def __init__(self, prob, veh, cfg, dtype=torch.float32):
+    def __init__(self, prob, veh, cfg, dtype=torch.float32, compile: bool = False):
         self.dtype = dtype
         self.cfg, self.veh = cfg, veh
         t = self.tensor
@@ -35,6 +35,12 @@ class TorchPeer:
             lambda_=prob.lam, u_min=t(prob.u_min), u_max=t(prob.u_max),
             u_init=hover, U_init=hover.repeat(cfg.N, 1), step_dependent_dynamics=True,
         )
+        if compile:
+            # pytorch-mppi's own option: torch.compile of dynamics and running cost. dynamic=True
+            # makes the step index t symbolic (else one graph per t, past dynamo's recompile limit);
+            # the cache is reset so each configuration compiles afresh, inside the warm-up.
+            torch._dynamo.reset()
+            self.mppi.compile(dynamic=True)
 
     def tensor(self, a):
         return torch.as_tensor(np.asarray(a), dtype=self.dtype)

@@ -89,6 +89,8 @@ class VehicleParams:
                 [self.t_min, self.t_max, self.gravity],
                 np.linalg.inv(gamma).ravel(),
                 gamma.ravel(),
+                [1.0 / self.mass],
+                [1.0 / j for j in self.inertia],
             ]
         ).astype(np.float64)
 

@@ -17,7 +17,9 @@ from numba import njit
 P_MASS, P_ARM, P_CTF, P_JX, P_JY, P_JZ, P_TMIN, P_TMAX, P_G = range(9)
 P_GINV = 9  # 16 entries, Γ⁻¹ row-major
 P_GAMMA = 25  # 16 entries, Γ row-major
-P_SIZE = 41
+P_INV_MASS = 41  # 1/m
+P_INV_J = 42  # 3 entries, 1/Jx, 1/Jy, 1/Jz (kernels multiply: a division costs several multiplications)
+P_SIZE = 45
 
 _jit = njit(cache=True, fastmath=False, inline="always")
 
@@ -47,7 +49,7 @@ def derivative(P, x, f, tx, ty, tz):
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     wx, wy, wz = x[10], x[11], x[12]
     ex, ey, ez = rotate_ez(qw, qx, qy, qz)
-    a = f / P[P_MASS]
+    a = f * P[P_INV_MASS]
     gx, gy, gz = gyroscopic(P, wx, wy, wz)
     return (
         x[7],
@@ -60,9 +62,9 @@ def derivative(P, x, f, tx, ty, tz):
         a * ex,
         a * ey,
         a * ez - P[P_G],
-        (tx - gx) / P[P_JX],
-        (ty - gy) / P[P_JY],
-        (tz - gz) / P[P_JZ],
+        (tx - gx) * P[P_INV_J],
+        (ty - gy) * P[P_INV_J + 1],
+        (tz - gz) * P[P_INV_J + 2],
     )
 
 
@@ -120,9 +122,10 @@ def feasible_input(P, wx, wy, wz, f, wdx, wdy, wdz, dt):
     ω_sent = ω + ω̇ dt (15). Returns (f, τx, τy, τz, ωx, ωy, ωz, T1, T2, T3, T4).
     """
     gx, gy, gz = gyroscopic(P, wx, wy, wz)
-    tdx = P[P_JX] * (wdx - wx) / dt + gx
-    tdy = P[P_JY] * (wdy - wy) / dt + gy
-    tdz = P[P_JZ] * (wdz - wz) / dt + gz
+    rdt = 1.0 / dt
+    tdx = P[P_JX] * (wdx - wx) * rdt + gx
+    tdy = P[P_JY] * (wdy - wy) * rdt + gy
+    tdz = P[P_JZ] * (wdz - wz) * rdt + gz
     lo = P[P_TMIN]
     hi = P[P_TMAX]
     g = P_GINV
@@ -135,7 +138,7 @@ def feasible_input(P, wx, wy, wz, f, wdx, wdy, wdz, dt):
     tx = P[a + 4] * t1 + P[a + 5] * t2 + P[a + 6] * t3 + P[a + 7] * t4
     ty = P[a + 8] * t1 + P[a + 9] * t2 + P[a + 10] * t3 + P[a + 11] * t4
     tz = P[a + 12] * t1 + P[a + 13] * t2 + P[a + 14] * t3 + P[a + 15] * t4
-    sx = wx + (tx - gx) / P[P_JX] * dt
-    sy = wy + (ty - gy) / P[P_JY] * dt
-    sz = wz + (tz - gz) / P[P_JZ] * dt
+    sx = wx + (tx - gx) * P[P_INV_J] * dt
+    sy = wy + (ty - gy) * P[P_INV_J + 1] * dt
+    sz = wz + (tz - gz) * P[P_INV_J + 2] * dt
     return (fc, tx, ty, tz, sx, sy, sz, t1, t2, t3, t4)

@@ -12,7 +12,7 @@ from ..vehicle import VehicleParams
 from .config import MPPIConfig
 from .cost import pack_cost
 from .kernels import rollout_costs, weighted_update
-from .noise import iteration_key
+from .noise import NORMALS, iteration_key
 from ..world.collision import empty_packed
 
 
@@ -111,7 +111,7 @@ class MPPIController:
             self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs)
         else:
             rollout_costs(
-                self._P, self._C, self._S, x, nominal, self._base, self.state.u_prev, ref.state,
+                self._P, self._C, self._S, NORMALS, x, nominal, self._base, self.state.u_prev, ref.state,
                 self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
             )
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
@@ -184,7 +184,7 @@ class MPPIController:
             self._cuda.update(self._costs, self.config.lam, self._weights, self._delta)
             return
         rollout_costs(
-            self._P, self._C, self._S, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
+            self._P, self._C, self._S, NORMALS, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
             self._std, self._lo, self._hi, self.config.dt, iteration_key(0, 0), self._noise, self._costs,
         )
         weighted_update(self._costs, self._noise, self.config.lam, self._weights, self._delta)

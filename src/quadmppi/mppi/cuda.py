@@ -37,6 +37,7 @@ import warnings
 import numpy as np
 
 from .kernels import rollout_one, softmin_weights
+from .noise import NORMALS
 
 try:  # numba.cuda is Numba-CUDA (NVIDIA's numba-cuda package) when it is installed
     from numba import cuda
@@ -99,13 +100,13 @@ def require_cuda() -> None:
 if cuda is not None:
 
     @cuda.jit(cache=True)
-    def rollout_kernel(P, C, meta, spheres, cylinders, boxes, occupancy, distance, x0, nominal, base, u_prev,
+    def rollout_kernel(P, C, meta, spheres, cylinders, boxes, occupancy, distance, Z, x0, nominal, base, u_prev,
                        ref, std, lo, hi, dt, key, noise, costs):
         """Thread k runs rollout k: `kernels.rollout_one`, the CPU kernel's loop body."""
         k = cuda.grid(1)
         if k < costs.shape[0]:
             S = (meta, spheres, cylinders, boxes, occupancy, distance)
-            rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
+            rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
 
     @cuda.jit(cache=True)
     def _partial_sums(weights, noise, chunk, partial):
@@ -170,6 +171,7 @@ class CudaRollouts:
         self._C = cuda.to_device(np.ascontiguousarray(C, f8))
         meta, sph, cyl, box, occ, dist = S
         self._S = tuple(cuda.to_device(np.ascontiguousarray(a)) for a in (meta, sph, cyl, box, occ, dist))
+        self._Z = cuda.to_device(np.ascontiguousarray(NORMALS))
         self._std = cuda.to_device(np.ascontiguousarray(std, f8))
         self._lo = cuda.to_device(np.ascontiguousarray(lo, f8))
         self._hi = cuda.to_device(np.ascontiguousarray(hi, f8))
@@ -214,7 +216,7 @@ class CudaRollouts:
         self._dev_in.copy_to_device(self._host_in)
         m, sph, cyl, box, occ, dist = self._S
         self._launch_rollouts(
-            self._P, self._C, m, sph, cyl, box, occ, dist, self._d_x0, self._d_nominal, self._d_base,
+            self._P, self._C, m, sph, cyl, box, occ, dist, self._Z, self._d_x0, self._d_nominal, self._d_base,
             self._d_uprev, self._d_ref, self._std, self._lo, self._hi, self.dt, np.uint64(key),
             self._noise, self._costs,
         )

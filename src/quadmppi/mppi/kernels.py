@@ -12,6 +12,12 @@ from ..world.collision import segment_in_collision
 from .cost import C_OBS, input_cost, tracking_cost
 from .noise import normals4
 
+# LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
+# rollouts, but not assume "no NaN / no inf": the finiteness guard on the cost must stay.
+# tests/test_mppi_parts.py bounds the effect against the exact (IEEE) kernel.
+FAST = {"contract", "reassoc", "nsz", "arcp", "afn"}
+COST_CAP = 1e300  # the cost of a rollout whose cost is not finite
+
 
 @njit(cache=True, inline="always")
 def _clip(v, lo, hi):
@@ -19,7 +25,7 @@ def _clip(v, lo, hi):
 
 
 @njit(cache=True, inline="always")
-def rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs):
+def rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs):
     """Rollout k of `rollout_costs`: writes noise[k] and costs[k] (doc there).
 
     The one body of every rollout kernel: the CPU kernel calls it from its prange loop,
@@ -35,7 +41,7 @@ def rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k
         if k == 0:
             n0 = n1 = n2 = n3 = 0.0
         else:
-            n0, n1, n2, n3 = normals4(key, k, j, N)
+            n0, n1, n2, n3 = normals4(Z, key, k, j, N)
         u0 = _clip(nominal[j, 0] + std[0] * n0, lo[0], hi[0])
         u1 = _clip(nominal[j, 1] + std[1] * n1, lo[1], hi[1])
         u2 = _clip(nominal[j, 2] + std[2] * n2, lo[2], hi[2])
@@ -51,11 +57,11 @@ def rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k
             s += C[C_OBS]
         s += tracking_cost(C, x, ref, j + 1) + input_cost(C, u0, u1, u2, u3, base, j, p0, p1, p2, p3)
         p0, p1, p2, p3 = u0, u1, u2, u3
-    costs[k] = s if math.isfinite(s) else 1e300
+    costs[k] = s if math.isfinite(s) else COST_CAP
 
 
-@njit(cache=True, parallel=True)
-def rollout_costs(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
+@njit(cache=True, parallel=True, fastmath=FAST)
+def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
     """Roll out K perturbed copies of `nominal` (N, 4) from x0 and write their costs.
 
     u_j^k = clip(u_j^nom + σ ⊙ n_j^k, lo, hi) with n from the counter-based generator
@@ -68,23 +74,26 @@ def rollout_costs(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key,
     """
     K = costs.shape[0]
     for k in prange(K):
-        rollout_one(P, C, S, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
+        rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
 
 
 @njit(cache=True)
 def softmin_weights(costs, lam, weights):
     """Eq. 4: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S, written to `weights`.
 
-    Serial over k in a fixed order. Returns the effective sample size 1/Σω².
+    Serial over k in a fixed order. A NaN or infinite cost counts as COST_CAP, so a
+    non-finite rollout gets no weight and all of them non-finite still give finite weights.
+    Returns the effective sample size 1/Σω².
     """
     K = costs.shape[0]
-    rho = costs[0]
+    rho = COST_CAP
     for k in range(K):
         if costs[k] < rho:
             rho = costs[k]
     eta = 0.0
     for k in range(K):
-        w = math.exp(-(costs[k] - rho) / lam)
+        c = costs[k] if costs[k] < COST_CAP else COST_CAP  # also catches NaN
+        w = math.exp(-(c - rho) / lam)
         weights[k] = w
         eta += w
     ess = 0.0

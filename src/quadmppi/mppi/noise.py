@@ -1,56 +1,67 @@
 """Counter-based Gaussian noise: the same numbers for a seed whatever the thread count.
 
-Each normal is a pure function of (key, iteration, rollout k, step j, channel): a
-SplitMix64 hash of the counter gives 64 random bits, split into two uniforms for one
-Box–Muller pair. No generator state is shared between threads, so the kernels can be
-parallel over rollouts and still reproducible, and the CUDA kernel draws the same numbers.
+The four normals of rollout k, step j are a pure function of (key, k, j): SplitMix64
+(Steele, Lea & Flood 2014) at stream position c = k·N + j from the iteration's key gives
+64 random bits, cut into four 16-bit indices into a table of the 2¹⁶ standard-normal
+quantiles Φ⁻¹((i + ½)/2¹⁶) — inverse-transform sampling with a 16-bit uniform. No
+generator state is shared between threads, so the kernels are parallel over rollouts and
+still reproducible, and the CUDA kernel draws the very same numbers. One hash and four
+table reads per step replace the logarithm, square root and sine/cosine of Box–Muller,
+which took a third of an iteration (benchmarks/RESULTS.md).
+
+The quantile table is exactly symmetric (mean 0) and scaled to unit variance; it spans
+±4.33σ, so the sampled perturbations are bounded — harmless for MPPI, whose inputs are
+clipped to the vehicle's limits anyway.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, uint64
+from scipy.special import ndtri
 
 _jit = njit(cache=True, inline="always")
 
+NORMAL_BITS = 16
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _M1 = np.uint64(0xBF58476D1CE4E5B9)
 _M2 = np.uint64(0x94D049BB133111EB)
-_LOW32 = np.uint64(0xFFFFFFFF)
-_TWO_M32 = 2.0**-32
+_MASK = np.uint64((1 << NORMAL_BITS) - 1)
+
+
+def normal_table(bits: int = NORMAL_BITS) -> np.ndarray:
+    """The 2^bits standard-normal quantiles at the cell midpoints, scaled to unit variance."""
+    m = 1 << bits
+    z = ndtri((np.arange(m) + 0.5) / m)
+    z = 0.5 * (z - z[::-1])  # exact antisymmetry: mean exactly 0
+    return np.ascontiguousarray(z / np.sqrt(np.mean(z * z)))
+
+
+NORMALS = normal_table()
+NORMALS.setflags(write=False)
 
 
 @_jit
-def splitmix64(z):
-    """SplitMix64 finaliser (Steele, Lea, Flood 2014) on a uint64."""
-    z = z + _GOLDEN
+def mix64(z):
+    """The SplitMix64 output function (a bijection of uint64)."""
     z = (z ^ (z >> uint64(30))) * _M1
     z = (z ^ (z >> uint64(27))) * _M2
     return z ^ (z >> uint64(31))
 
 
-@_jit
-def normal_pair(key, counter):
-    """Two independent N(0, 1) numbers from one 64-bit hash (Box–Muller)."""
-    h = splitmix64(key ^ splitmix64(counter))
-    u1 = (float(h >> uint64(32)) + 0.5) * _TWO_M32
-    u2 = (float(h & _LOW32) + 0.5) * _TWO_M32
-    r = math.sqrt(-2.0 * math.log(u1))
-    a = 2.0 * math.pi * u2
-    return r * math.cos(a), r * math.sin(a)
+@njit(cache=True)
+def _key(seed, iteration):
+    return mix64(mix64(uint64(seed) * uint64(0x100000001B3) ^ uint64(iteration)) + _GOLDEN)
 
 
 def iteration_key(seed: int, iteration: int) -> np.uint64:
-    """The key of one controller iteration: a hash of (seed, iteration)."""
-    z = (np.uint64(seed) * np.uint64(0x100000001B3)) ^ np.uint64(iteration)
-    return np.uint64(splitmix64(z))
+    """The key of one controller iteration: a hash of (seed, iteration), wrapping uint64 arithmetic."""
+    return np.uint64(_key(np.uint64(seed), np.uint64(iteration)))
 
 
 @_jit
-def normals4(key, k, j, n_steps):
-    """The four N(0, 1) numbers of rollout k, step j."""
-    c = uint64(2) * (uint64(k) * uint64(n_steps) + uint64(j))
-    a, b = normal_pair(key, c)
-    d, e = normal_pair(key, c + uint64(1))
-    return a, b, d, e
+def normals4(Z, key, k, j, n_steps):
+    """The four N(0, 1) numbers of rollout k, step j: SplitMix64 at position k·N + j of the
+    stream `key`, its 64 bits read as four indices into the quantile table Z."""
+    c = uint64(k) * uint64(n_steps) + uint64(j) + uint64(1)
+    h = mix64(key + c * _GOLDEN)
+    return Z[h & _MASK], Z[(h >> uint64(16)) & _MASK], Z[(h >> uint64(32)) & _MASK], Z[h >> uint64(48)]
