@@ -40,3 +40,14 @@ def check_state(state: np.ndarray, field: str = "state") -> np.ndarray:
     if abs(qn - 1.0) > 1e-3:
         raise ValueError(f"{field}: quaternion norm {qn:.6f}, expected a unit quaternion (|q| = 1 ± 1e-3)")
     return x
+
+
+def validated(state: np.ndarray, safe_mode: bool) -> np.ndarray | None:
+    """`check_state(state)`; with `safe_mode` a bad state gives None (the caller's safe command)
+    instead of the ValueError."""
+    try:
+        return check_state(state)
+    except ValueError:
+        if safe_mode:
+            return None
+        raise

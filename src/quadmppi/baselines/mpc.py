@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..command import Command, check_state
+from ..command import Command, validated
 from ..vehicle import VehicleParams
 from .se3 import SE3Controller, _check_number, attitude_command, hover_command
 
@@ -301,11 +301,8 @@ class MPCController:
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
         """One control period at time t [s]: three QPs, then the SE(3) attitude law."""
-        try:
-            x = check_state(state)
-        except ValueError:
-            if not self.safe_mode:
-                raise
+        x = validated(state, self.safe_mode)
+        if x is None:
             return hover_command(self.vehicle)
         veh = self.vehicle
         ref = trajectory.sample(t + self._offsets, mass=veh.mass, gravity=veh.gravity)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..command import Command, check_state
+from ..command import Command, validated
 from ..reference.flatness import quat_to_rot
 from ..vehicle import VehicleParams
 
@@ -177,11 +177,8 @@ class SE3Controller:
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
         """One control period at time t [s]: F_d from the position loop, then `attitude_command`."""
-        try:
-            x = check_state(state)
-        except ValueError:
-            if not self.safe_mode:
-                raise
+        x = validated(state, self.safe_mode)
+        if x is None:
             return hover_command(self.vehicle)
         ref = trajectory.sample(float(t), mass=self.vehicle.mass, gravity=self.vehicle.gravity)
         v = self.vehicle

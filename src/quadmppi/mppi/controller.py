@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..command import Command, check_state
+from ..command import Command, validated
 from ..model.dynamics import feasible_input
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
@@ -89,11 +89,8 @@ class MPPIController:
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
         """One control period: Alg. 1 lines 4–19 at time t [s] from the state estimate."""
-        try:
-            x = check_state(state)
-        except ValueError:
-            if not self.safe_mode:
-                raise
+        x = validated(state, self.safe_mode)
+        if x is None:
             return self._safe_command()
         c = self.config
         times = t + self._offsets

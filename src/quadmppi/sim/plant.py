@@ -27,10 +27,12 @@ import collections
 import dataclasses
 import math
 from dataclasses import dataclass, field
+
 import numpy as np
 from numba import njit
 
 from ..command import Command
+from ..model.dynamics import axpy
 from ..vehicle import VehicleParams
 
 # ---------------------------------------------------------------------------- parameters
@@ -256,15 +258,6 @@ def _derivative(P, x, w):
     )
 
 
-@_inl
-def _axpy(x, h, k):
-    return (
-        x[0] + h * k[0], x[1] + h * k[1], x[2] + h * k[2], x[3] + h * k[3], x[4] + h * k[4],
-        x[5] + h * k[5], x[6] + h * k[6], x[7] + h * k[7], x[8] + h * k[8], x[9] + h * k[9],
-        x[10] + h * k[10], x[11] + h * k[11], x[12] + h * k[12],
-    )
-
-
 @njit(cache=True)
 def plant_advance(P, x, rotors, rate_int, rate_prev, rate_dfilt, cmd, n_steps, trace, offset):
     """Advance the plant by `n_steps` plant steps with the command held; all arrays in place.
@@ -328,9 +321,9 @@ def plant_advance(P, x, rotors, rate_int, rate_prev, rate_dfilt, cmd, n_steps, t
         w1 = _wrench(P, t1[0], t1[1], t1[2], t1[3])
         xs = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11], x[12])
         k1 = _derivative(P, xs, w0)
-        k2 = _derivative(P, _axpy(xs, 0.5 * dt, k1), wh)
-        k3 = _derivative(P, _axpy(xs, 0.5 * dt, k2), wh)
-        k4 = _derivative(P, _axpy(xs, dt, k3), w1)
+        k2 = _derivative(P, axpy(xs, 0.5 * dt, k1), wh)
+        k3 = _derivative(P, axpy(xs, 0.5 * dt, k2), wh)
+        k4 = _derivative(P, axpy(xs, dt, k3), w1)
         h = dt / 6.0
         for i in range(13):
             x[i] = xs[i] + h * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
