@@ -171,17 +171,33 @@ class MPPIController:
         return Command(float(self.vehicle.hover_thrust), np.zeros(3))
 
     def _warm_up(self) -> None:
-        """Compile (or load from the cache) and run the kernels once, so the first period is fast."""
+        """Compile (or load from the cache) and run one whole `step` at hover, then reset, so
+        that the first real control period is as fast as the rest."""
         x = np.zeros(13)
         x[3] = 1.0
-        ref = np.tile(x, (self.config.N + 1, 1))
-        if self._cuda is not None:
-            self._cuda.rollouts(x, self.state.nominal.copy(), self._base, self.state.u_prev, ref, iteration_key(0, 0),
-                                self._costs)
-            self._cuda.update(self._costs, self.config.lam, self._weights, self._delta)
-            return
-        rollout_costs(
-            self._P, self._C, self._S, NORMALS, x, self.state.nominal.copy(), self._base, self.state.u_prev, ref,
-            self._std, self._lo, self._hi, self.config.dt, iteration_key(0, 0), self._noise, self._costs,
-        )
-        weighted_update(self._costs, self._noise, self.config.lam, self._weights, self._delta)
+        self.step(0.0, x, _Hover(self.vehicle.hover_thrust))
+        self.reset(x, 0.0)
+        self.last_inputs = None
+
+
+class _Hover:
+    """A stationary reference at the origin: what the warm-up step tracks."""
+
+    name = "hover"
+    period = 1.0
+
+    def __init__(self, thrust: float) -> None:
+        self._thrust = thrust
+
+    def sample(self, times, mass=None):
+        n = len(np.atleast_1d(times))
+        state = np.zeros((n, 13))
+        state[:, 3] = 1.0
+        return _HoverSample(state, np.full(n, self._thrust), np.zeros((n, 3)))
+
+
+@dataclass(frozen=True)
+class _HoverSample:
+    state: np.ndarray
+    thrust: np.ndarray
+    body_rates: np.ndarray
