@@ -44,6 +44,17 @@ def gyroscopic(P, wx, wy, wz):
 
 
 @_jit
+def quat_rate(qw, qx, qy, qz, wx, wy, wz):
+    """q̇ = ½ q ⊙ [0, ω] (eq. 6) for body rates ω."""
+    return (
+        0.5 * (-qx * wx - qy * wy - qz * wz),
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+    )
+
+
+@_jit
 def derivative(P, x, f, tx, ty, tz):
     """Eq. 6: ẋ for collective thrust f [N] and body torque τ [N m]."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
@@ -51,14 +62,15 @@ def derivative(P, x, f, tx, ty, tz):
     ex, ey, ez = rotate_ez(qw, qx, qy, qz)
     a = f * P[P_INV_MASS]
     gx, gy, gz = gyroscopic(P, wx, wy, wz)
+    dqw, dqx, dqy, dqz = quat_rate(qw, qx, qy, qz, wx, wy, wz)
     return (
         x[7],
         x[8],
         x[9],
-        0.5 * (-qx * wx - qy * wy - qz * wz),
-        0.5 * (qw * wx + qy * wz - qz * wy),
-        0.5 * (qw * wy - qx * wz + qz * wx),
-        0.5 * (qw * wz + qx * wy - qy * wx),
+        dqw,
+        dqx,
+        dqy,
+        dqz,
         a * ex,
         a * ey,
         a * ez - P[P_G],

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 from ..command import Command
-from ..model.dynamics import axpy
+from ..model.dynamics import axpy, quat_rate
 from ..vehicle import VehicleParams
 
 # ---------------------------------------------------------------------------- parameters
@@ -241,14 +241,15 @@ def _derivative(P, x, w):
     ez = 1.0 - 2.0 * (qx * qx + qy * qy)
     f = w[0]
     hx, hy, hz = jx * wx, jy * wy, jz * wz  # Jω
+    dqw, dqx, dqy, dqz = quat_rate(qw, qx, qy, qz, wx, wy, wz)
     return (
         x[7],
         x[8],
         x[9],
-        0.5 * (-qx * wx - qy * wy - qz * wz),
-        0.5 * (qw * wx + qy * wz - qz * wy),
-        0.5 * (qw * wy - qx * wz + qz * wx),
-        0.5 * (qw * wz + qx * wy - qy * wx),
+        dqw,
+        dqx,
+        dqy,
+        dqz,
         (f * ex - k * (x[7] - P[S_WIND])) / m,
         (f * ey - k * (x[8] - P[S_WIND + 1])) / m,
         (f * ez - k * (x[9] - P[S_WIND + 2])) / m - P[S_G],
