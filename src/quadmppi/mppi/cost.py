@@ -1,6 +1,8 @@
 """Cost terms of the rollouts (eqs. 16–21) as scalar functions shared by every kernel.
 
-The packed cost vector `C` (see `pack_cost`) holds the weights; slots are `C_*`.
+The packed cost vector `C` (see `pack_cost`) holds the weights; slots are `C_*`. `C`, and
+the reference row `r` and input base `b`, may be arrays or tuples: the CPU kernel passes
+tuples (values in registers, which lets LLVM vectorise across rollouts), CUDA arrays.
 """
 from __future__ import annotations
 
@@ -35,18 +37,18 @@ def quat_distance(qw, qx, qy, qz, rw, rx, ry, rz, metric):
 
 
 @_jit
-def tracking_cost(C, x, ref, i):
-    """ρ_ref of eq. 18 between the state tuple x and row i of the reference array."""
-    ex = x[0] - ref[i, 0]
-    ey = x[1] - ref[i, 1]
-    ez = x[2] - ref[i, 2]
-    vx = x[7] - ref[i, 7]
-    vy = x[8] - ref[i, 8]
-    vz = x[9] - ref[i, 9]
-    wx = x[10] - ref[i, 10]
-    wy = x[11] - ref[i, 11]
-    wz = x[12] - ref[i, 12]
-    dq = quat_distance(x[3], x[4], x[5], x[6], ref[i, 3], ref[i, 4], ref[i, 5], ref[i, 6], int(C[C_METRIC]))
+def tracking_cost(C, x, r):
+    """ρ_ref of eq. 18 between the state tuple x and the reference state r (13 entries)."""
+    ex = x[0] - r[0]
+    ey = x[1] - r[1]
+    ez = x[2] - r[2]
+    vx = x[7] - r[7]
+    vy = x[8] - r[8]
+    vz = x[9] - r[9]
+    wx = x[10] - r[10]
+    wy = x[11] - r[11]
+    wz = x[12] - r[12]
+    dq = quat_distance(x[3], x[4], x[5], x[6], r[3], r[4], r[5], r[6], int(C[C_METRIC]))
     return (
         C[C_P] * (ex * ex + ey * ey + ez * ez)
         + C[C_V] * (vx * vx + vy * vy + vz * vz)
@@ -56,12 +58,12 @@ def tracking_cost(C, x, ref, i):
 
 
 @_jit
-def input_cost(C, u0, u1, u2, u3, b, i, p0, p1, p2, p3):
-    """Eq. 16 terms of one step: ‖u − b_i‖²_R + ‖u − u_prev‖²_RΔ (b = 0 is the paper's form)."""
-    e0 = u0 - b[i, 0]
-    e1 = u1 - b[i, 1]
-    e2 = u2 - b[i, 2]
-    e3 = u3 - b[i, 3]
+def input_cost(C, u0, u1, u2, u3, b, p0, p1, p2, p3):
+    """Eq. 16 terms of one step: ‖u − b‖²_R + ‖u − u_prev‖²_RΔ (b = 0 is the paper's form)."""
+    e0 = u0 - b[0]
+    e1 = u1 - b[1]
+    e2 = u2 - b[2]
+    e3 = u3 - b[3]
     d0 = u0 - p0
     d1 = u1 - p1
     d2 = u2 - p2

@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from ..model.dynamics import feasible_input, rk4_step
+from ..model.dynamics import P_SIZE, feasible_input, rk4_step
 from ..world.collision import segment_in_collision
-from .cost import C_OBS, input_cost, tracking_cost
+from .cost import C_OBS, C_SIZE, input_cost, tracking_cost
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
@@ -17,6 +18,10 @@ from .noise import normals4
 # tests/test_mppi_parts.py bounds the effect against the exact (IEEE) kernel.
 FAST = {"contract", "reassoc", "nsz", "arcp", "afn"}
 COST_CAP = 1e300  # the cost of a rollout whose cost is not finite
+
+LANES = 64  # rollouts per block of the CPU kernel
+R_U, R_PREV, R_COST = 13, 17, 20  # rows of a block: state (13), last input (4), last position (3), cost
+ROWS = 21
 
 
 @njit(cache=True, inline="always")
@@ -55,12 +60,12 @@ def rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key
         x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
         if segment_in_collision(S, px, py, pz, x[0], x[1], x[2]):
             s += C[C_OBS]
-        s += tracking_cost(C, x, ref, j + 1) + input_cost(C, u0, u1, u2, u3, base, j, p0, p1, p2, p3)
+        s += tracking_cost(C, x, ref[j + 1]) + input_cost(C, u0, u1, u2, u3, base[j], p0, p1, p2, p3)
         p0, p1, p2, p3 = u0, u1, u2, u3
     costs[k] = s if math.isfinite(s) else COST_CAP
 
 
-@njit(cache=True, parallel=True, fastmath=FAST)
+@njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
 def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
     """Roll out K perturbed copies of `nominal` (N, 4) from x0 and write their costs.
 
@@ -70,11 +75,77 @@ def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, k
     eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R + ‖u_j − u_{j−1}‖²_RΔ,
     plus c_obs when the motion x_j → x_{j+1} touches an obstacle of the packed scene S
     (eq. 22; the whole segment is checked, so a fast rollout cannot tunnel through a wall).
-    The body of the loop is `rollout_one`, shared with the CUDA kernel.
+    Every step runs the same scalar functions as `rollout_one`, the CUDA kernel's thread body;
+    tests/test_cuda_sim.py checks that both give the same costs and noise.
     """
+    # Blocks of LANES rollouts, one block per thread task. Within a block the state lives in
+    # a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the loop over
+    # lanes — the same scalar model and cost functions as `rollout_one` — has no loads that
+    # may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
     K = costs.shape[0]
-    for k in prange(K):
-        rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
+    N = nominal.shape[0]
+    Pt = to_fixed_tuple(P, P_SIZE)
+    Ct = to_fixed_tuple(C, C_SIZE)
+    s0, s1, s2, s3 = std[0], std[1], std[2], std[3]
+    l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
+    h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
+    meta, sph, cyl, box, occ, dist = S
+    obstacles = sph.shape[0] + cyl.shape[0] + box.shape[0] + occ.shape[0] > 0
+    c_obs = C[C_OBS]
+    blocks = (K + LANES - 1) // LANES
+    for blk in prange(blocks):
+        k0 = blk * LANES
+        n = min(LANES, K - k0)
+        W = np.empty((ROWS, LANES))
+        D = np.empty((N, 4, LANES))
+        for i in range(LANES):
+            for r in range(13):
+                W[r, i] = x0[r]
+            W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
+            W[R_COST, i] = 0.0
+        # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
+        # from vectorising whatever loop they are in.
+        for i in range(n):
+            k = k0 + i
+            for j in range(N):
+                n0, n1, n2, n3 = normals4(Z, key, k, j, N)
+                D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
+        for j in range(N):
+            m0, m1, m2, m3 = nominal[j, 0], nominal[j, 1], nominal[j, 2], nominal[j, 3]
+            bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
+            rj = to_fixed_tuple(ref[j + 1], 13)
+            for i in range(n):
+                z = 0.0 if k0 + i == 0 else 1.0  # rollout 0: the nominal itself
+                u0 = _clip(m0 + s0 * D[j, 0, i] * z, l0, h0)
+                u1 = _clip(m1 + s1 * D[j, 1, i] * z, l1, h1)
+                u2 = _clip(m2 + s2 * D[j, 2, i] * z, l2, h2)
+                u3 = _clip(m3 + s3 * D[j, 3, i] * z, l3, h3)
+                D[j, 0, i] = u0 - m0
+                D[j, 1, i] = u1 - m1
+                D[j, 2, i] = u2 - m2
+                D[j, 3, i] = u3 - m3
+                x = (W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i], W[7, i], W[8, i], W[9, i],
+                     W[10, i], W[11, i], W[12, i])
+                W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = x[0], x[1], x[2]
+                fe = feasible_input(Pt, x[10], x[11], x[12], u0, u1, u2, u3, dt)
+                y = rk4_step(Pt, x, fe[0], fe[1], fe[2], fe[3], dt)
+                W[R_COST, i] += tracking_cost(Ct, y, rj) + input_cost(
+                    Ct, u0, u1, u2, u3, bj, W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i])
+                W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
+                W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
+                W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
+            if obstacles:  # eq. 22 on the motion of this step (branchy: kept out of the lane loop)
+                for i in range(n):
+                    if segment_in_collision(S, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
+                                            W[0, i], W[1, i], W[2, i]):
+                        W[R_COST, i] += c_obs
+        for i in range(n):
+            k = k0 + i
+            for j in range(N):
+                noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
+                noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
+            c = W[R_COST, i]
+            costs[k] = c if math.isfinite(c) else COST_CAP
 
 
 @njit(cache=True)
