@@ -4,7 +4,10 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
+from numba import njit
 
 from ..command import Command, validated
 from ..model.dynamics import feasible_input
@@ -133,28 +136,10 @@ class MPPIController:
         return MPPIState(nominal, t, self._hover.copy(), 0)
 
     def _resample(self, s: MPPIState, t: float, ref_u: np.ndarray) -> np.ndarray:
-        """Linear interpolation of the nominal at t + j dt (Sec. IV-B), not a shift by one step.
-
-        Knot j of the old nominal sits at s.t + j dt; past the last knot the nominal is
-        extended by holding its last input ("hold", Alg. 1 line 20) or with the reference
-        input ("reference").
-        """
-        c = self.config
-        q = (t - s.t) / c.dt + np.arange(c.N)  # new knots in units of old knots
-        i = np.minimum(np.floor(q).astype(np.int64), c.N - 1)
-        i = np.maximum(i, 0)
-        f = np.clip(q - i, 0.0, 1.0)[:, None]
-        old = s.nominal
-        nxt = np.minimum(i + 1, c.N - 1)
-        right = old[nxt]
-        beyond = i + 1 > c.N - 1
-        if c.tail == "reference" and np.any(beyond):
-            right = right.copy()
-            right[beyond] = ref_u[beyond]
-        out = (1.0 - f) * old[i] + f * right
-        past = q >= c.N  # entirely past the old horizon
-        if np.any(past):
-            out[past] = ref_u[past] if c.tail == "reference" else old[-1]
+        """Linear interpolation of the nominal at t + j dt (Sec. IV-B), not a shift by one step
+        (`resample_nominal`)."""
+        out = np.empty_like(s.nominal)
+        resample_nominal(s.nominal, (t - s.t) / self.config.dt, ref_u, self.config.tail == "reference", out)
         return out
 
     def _output(self, x: np.ndarray, u: np.ndarray) -> Command:
@@ -178,6 +163,27 @@ class MPPIController:
         self.step(0.0, x, _Hover(self.vehicle.hover_thrust))
         self.reset(x, 0.0)
         self.last_inputs = None
+
+
+@njit(cache=True)
+def resample_nominal(old, shift, ref_u, tail_reference, out):
+    """The nominal re-sampled `shift` knots later (shift = elapsed time / dt, Sec. IV-B).
+
+    Knot j of `old` sits at j; new knot j at q = shift + j takes (1 − f) old[i] + f old[i+1]
+    with i = ⌊q⌋, f = q − i. Past the last old knot the sequence is extended by holding its
+    last input (Alg. 1 line 20) or, with `tail_reference`, by the reference input ref_u[j].
+    """
+    N = old.shape[0]
+    for j in range(N):
+        q = shift + j
+        i = min(max(int(math.floor(q)), 0), N - 1)
+        f = min(max(q - i, 0.0), 1.0)
+        for m in range(old.shape[1]):
+            if q >= N:  # entirely past the old horizon
+                out[j, m] = ref_u[j, m] if tail_reference else old[N - 1, m]
+                continue
+            right = old[i + 1, m] if i + 1 <= N - 1 else (ref_u[j, m] if tail_reference else old[N - 1, m])
+            out[j, m] = (1.0 - f) * old[i, m] + f * right
 
 
 class _Hover:
