@@ -26,7 +26,10 @@ z_b ∥ x_c). Quaternions are unit, scalar first [w, x, y, z], body → world.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 __all__ = ["flat_to_state", "quat_to_rot", "rot_to_quat", "quat_continuous"]
 
@@ -145,43 +148,62 @@ def flat_to_state(
             f"flat_to_state: a {a.shape}, j {j.shape}, yaw {yaw.shape}, yaw_rate {yaw_rate.shape}: "
             "need (n,3), (n,3), (n,), (n,) with the same n"
         )
-    tz = a[:, 2] + gravity
-    tn = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + tz * tz)  # ‖a + g e_z‖ = F/m
-    if n and tn.min() < _EPS:
-        raise ValueError(f"flat_to_state: sample {int(np.argmin(tn))} has zero thrust (a = -g e_z): attitude undefined")
-    zx, zy, zz = a[:, 0] / tn, a[:, 1] / tn, tz / tn
-    c, s = np.cos(yaw), np.sin(yaw)
-    zpx = c * zx + s * zy  # z' = R_z(−ψ) z_b;  z'_z = zz
-    zpy = c * zy - s * zx
-    rho = np.sqrt(zpy * zpy + zz * zz)
-    if n and rho.min() < _EPS:
-        raise ValueError(
-            f"flat_to_state: sample {int(np.argmin(rho))} has thrust axis parallel to the heading: yaw undefined"
-        )
-    # y_b = (z_b × x_c)/ρ,  x_b = y_b × z_b
-    ybx, yby, ybz = -zz * s / rho, zz * c / rho, -zpy / rho
-    xbx = yby * zz - ybz * zy
-    xby = ybz * zx - ybx * zz
-    xbz = ybx * zy - yby * zx
+    q, omega, tn = np.empty((n, 4)), np.empty((n, 3)), np.empty(n)
+    bad = _flat_kernel(a, j, yaw, yaw_rate, float(gravity), q, omega, tn)
+    if bad >= 0:
+        i, kind = divmod(bad, 2)
+        if kind == 0:
+            raise ValueError(f"flat_to_state: sample {i} has zero thrust (a = -g e_z): attitude undefined")
+        raise ValueError(f"flat_to_state: sample {i} has thrust axis parallel to the heading: yaw undefined")
+    return q, omega, mass * tn
 
-    jx, jy, jz = j[:, 0], j[:, 1], j[:, 2]
-    omega = np.empty((n, 3))
-    wx = -(jx * ybx + jy * yby + jz * ybz) / tn
-    omega[:, 0] = wx
-    omega[:, 1] = (jx * xbx + jy * xby + jz * xbz) / tn
-    omega[:, 2] = (wx * zpx + yaw_rate * zz / rho) / rho
 
-    half_phi = 0.5 * np.arctan2(-zpy, zz)
-    half_theta = 0.5 * np.arctan2(zpx, rho)
-    c1, s1 = np.cos(half_phi), np.sin(half_phi)
-    c2, s2 = np.cos(half_theta), np.sin(half_theta)
-    c3, s3 = np.cos(0.5 * yaw), np.sin(0.5 * yaw)
-    tw, tx, ty, tq = c1 * c2, s1 * c2, c1 * s2, s1 * s2  # q_x(φ) ⊗ q_y(θ)
-    q = np.empty((n, 4))
-    q[:, 0] = c3 * tw - s3 * tq
-    q[:, 1] = c3 * tx - s3 * ty
-    q[:, 2] = c3 * ty + s3 * tx
-    q[:, 3] = c3 * tq + s3 * tw
-    if n and q[0, 0] < 0.0:
-        q = -q
-    return quat_continuous(q), omega, mass * tn
+@njit(cache=True)
+def _flat_kernel(a, j, yaw, yaw_rate, gravity, q, omega, tn):
+    """The per-sample maths of `flat_to_state` (its docstring), sign-continuous q included.
+
+    Writes q, ω and ‖a + g e_z‖ (= F/m); returns −1, or 2i (zero thrust at sample i) or
+    2i + 1 (thrust axis parallel to the heading at sample i).
+    """
+    n = a.shape[0]
+    for i in range(n):
+        tz = a[i, 2] + gravity
+        t = math.sqrt(a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1] + tz * tz)
+        if t < _EPS:
+            return 2 * i
+        tn[i] = t
+        zx, zy, zz = a[i, 0] / t, a[i, 1] / t, tz / t
+        c, s = math.cos(yaw[i]), math.sin(yaw[i])
+        zpx = c * zx + s * zy  # z' = R_z(−ψ) z_b;  z'_z = zz
+        zpy = c * zy - s * zx
+        rho = math.sqrt(zpy * zpy + zz * zz)
+        if rho < _EPS:
+            return 2 * i + 1
+        # y_b = (z_b × x_c)/ρ,  x_b = y_b × z_b
+        ybx, yby, ybz = -zz * s / rho, zz * c / rho, -zpy / rho
+        xbx = yby * zz - ybz * zy
+        xby = ybz * zx - ybx * zz
+        xbz = ybx * zy - yby * zx
+        jx, jy, jz = j[i, 0], j[i, 1], j[i, 2]
+        wx = -(jx * ybx + jy * yby + jz * ybz) / t
+        omega[i, 0] = wx
+        omega[i, 1] = (jx * xbx + jy * xby + jz * xbz) / t
+        omega[i, 2] = (wx * zpx + yaw_rate[i] * zz / rho) / rho
+        half_phi = 0.5 * math.atan2(-zpy, zz)
+        half_theta = 0.5 * math.atan2(zpx, rho)
+        c1, s1 = math.cos(half_phi), math.sin(half_phi)
+        c2, s2 = math.cos(half_theta), math.sin(half_theta)
+        c3, s3 = math.cos(0.5 * yaw[i]), math.sin(0.5 * yaw[i])
+        tw, tx, ty, tq = c1 * c2, s1 * c2, c1 * s2, s1 * s2  # q_x(φ) ⊗ q_y(θ)
+        q0 = c3 * tw - s3 * tq
+        q1 = c3 * tx - s3 * ty
+        q2 = c3 * ty + s3 * tx
+        q3 = c3 * tq + s3 * tw
+        # sign: the first sample in w ≥ 0, each later one in the hemisphere of the one before
+        if i == 0:
+            sign = -1.0 if q0 < 0.0 else 1.0
+        else:
+            dot = q0 * q[i - 1, 0] + q1 * q[i - 1, 1] + q2 * q[i - 1, 2] + q3 * q[i - 1, 3]
+            sign = -1.0 if dot < 0.0 else 1.0
+        q[i, 0], q[i, 1], q[i, 2], q[i, 3] = sign * q0, sign * q1, sign * q2, sign * q3
+    return -1
