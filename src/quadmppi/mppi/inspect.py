@@ -32,6 +32,8 @@ def last_rollouts(ctrl, count: int = 100, seed: int = 0):
     they are exactly the ones that were weighted.
     """
     x0, nominal = ctrl.last_inputs
+    if getattr(ctrl, "_cuda", None) is not None:  # the CUDA backend keeps the noise on the device
+        ctrl._cuda.noise(ctrl._noise)
     K = ctrl.config.K
     rng = np.random.default_rng(seed)
     index = np.sort(rng.choice(K, size=min(count, K), replace=False)).astype(np.int64)
