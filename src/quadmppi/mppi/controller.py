@@ -109,16 +109,14 @@ class MPPIController:
         key = iteration_key(c.seed, self.state.iteration)
         if self._cuda is not None:
             self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs)
+            self.last_ess = self._cuda.update(self._costs, c.lam, self._weights, self._delta)
         else:
             rollout_costs(
                 self._P, self._C, self._S, NORMALS, x, nominal, self._base, self.state.u_prev, ref.state,
                 self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
             )
-        self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
-        if self._cuda is not None:
-            self.last_ess = self._cuda.update(self._costs, c.lam, self._weights, self._delta)
-        else:
             self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
+        self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
         nominal += self._delta
         np.clip(nominal, self._lo, self._hi, out=nominal)
         cmd = self._output(x, nominal[0])
