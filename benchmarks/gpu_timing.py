@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 import quadmppi as qm
+from quadmppi.experiments.timing import time_steps
 from quadmppi.io import write_json
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.controller import MPPIController
@@ -125,20 +126,8 @@ def time_backend(K: int, N: int, backend: str, iterations: int, warmup: int) -> 
     ctrl = MPPIController(veh, cfg, backend=backend)
     t_build = time.perf_counter() - t_build
     traj = qm.trajectories.get("circle")
-    plant = qm.sim.Plant()
-    s0 = traj.sample(np.array([0.0]), mass=veh.mass)
-    plant.reset(s0.state[0], float(s0.thrust[0]))
-    ctrl.reset(s0.state[0], 0.0)
-    times = np.empty(iterations)
-    for i in range(warmup + iterations):
-        t = i * cfg.control_period
-        a = time.perf_counter()
-        cmd = ctrl.step(t, plant.state, traj)
-        b = time.perf_counter() - a
-        plant.step(cmd, cfg.control_period)
-        if i >= warmup:
-            times[i - warmup] = b
-    ms = times * 1e3
+    ms = time_steps(ctrl, traj, iterations, warmup)
+    t = (warmup + iterations - 1) * cfg.control_period  # time of the last iteration
     r = {"K": K, "N": N, "backend": backend, "iterations": iterations, "median_ms": float(np.median(ms)),
          "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max()), "build_s": t_build}
     if backend == "cuda":  # the two device phases alone, on the last iteration's inputs

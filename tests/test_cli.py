@@ -93,3 +93,16 @@ def test_fly_with_baseline_controller(controller, tmp_path, capsys):
     assert main(["fly", "slanted_circle", "--loops", "1", "--controller", controller, "--json", str(js), "--no-progress"]) == 0
     r = json.loads(js.read_text())
     assert r["controller"] == controller and r["error_mean_m"] < 1.0
+
+
+def test_timing_command_json_and_plot(tmp_path, capsys):
+    js = tmp_path / "t.json"
+    assert main(["timing", "--K", "64", "128", "--N", "5", "--iterations", "5", "--json", str(js),
+                 "--out", str(tmp_path), "--no-progress"]) == 0
+    r = json.loads(js.read_text())
+    assert r["backend"] == "cpu" and r["threads"] >= 1 and r["device"]
+    assert [(x["K"], x["N"]) for x in r["results"]] == [(64, 5), (128, 5)]
+    for x in r["results"]:
+        assert 0 < x["median_ms"] <= x["p99_ms"] <= x["max_ms"]
+    assert (tmp_path / "timing_cpu.png").exists()
+    assert "median ms" in capsys.readouterr().out

@@ -57,22 +57,30 @@ def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, back
     cfg = qm.MPPIConfig().replace(K=K, N=N)
     kwargs = {} if backend == "cpu" else {"backend": backend}
     ctrl = qm.MPPIController(veh, cfg, **kwargs)
-    traj = qm.trajectories.get(trajectory)
+    ms = time_steps(ctrl, qm.trajectories.get(trajectory), iterations, warmup)
+    return TimingResult(K, N, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()))
+
+
+def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarray:
+    """Wall time [ms] of `ctrl.step` over `iterations` control periods of a closed loop on the
+    plant along `traj`, after `warmup` untimed ones."""
+    import quadmppi as qm
+
+    mass = ctrl.vehicle.mass
+    period = ctrl.config.control_period
     plant = qm.sim.Plant()
-    x = traj.sample(np.array([0.0]), mass=veh.mass).state[0]
-    plant.reset(x, float(traj.sample(np.array([0.0]), mass=veh.mass).thrust[0]))
-    ctrl.reset(x, 0.0)
+    s0 = traj.sample(np.array([0.0]), mass=mass)
+    plant.reset(s0.state[0], float(s0.thrust[0]))
+    ctrl.reset(s0.state[0], 0.0)
     times = np.empty(iterations)
     for i in range(warmup + iterations):
-        t = i * cfg.control_period
         t0 = time.perf_counter()
-        cmd = ctrl.step(t, plant.state, traj)
+        cmd = ctrl.step(i * period, plant.state, traj)
         dt = time.perf_counter() - t0
-        plant.step(cmd, cfg.control_period)
+        plant.step(cmd, period)
         if i >= warmup:
             times[i - warmup] = dt
-    ms = times * 1e3
-    return TimingResult(K, N, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()))
+    return times * 1e3
 
 
 def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True):

@@ -141,18 +141,24 @@ def _index(v, n):
 
 
 @_jit
+def _cells(meta, nx, ny, nz, x, y, z, r):
+    """Index ranges (i0, i1, j0, j1, k0, k1) of the grid cells that meet the cube p ± r."""
+    ox, oy, oz, h = meta[META_ORIGIN], meta[META_ORIGIN + 1], meta[META_ORIGIN + 2], meta[META_RES]
+    return (
+        max(_index((x - r - ox) / h, nx), 0), min(_index((x + r - ox) / h, nx), nx - 1),
+        max(_index((y - r - oy) / h, ny), 0), min(_index((y + r - oy) / h, ny), ny - 1),
+        max(_index((z - r - oz) / h, nz), 0), min(_index((z + r - oz) / h, nz), nz - 1),
+    )
+
+
+@_jit
 def grid_hit(meta, occ, x, y, z, r):
     """True iff an occupied cube lies within distance r of p (exact)."""
     nx, ny, nz = occ.shape
     if nx == 0:
         return False
     ox, oy, oz, h = meta[META_ORIGIN], meta[META_ORIGIN + 1], meta[META_ORIGIN + 2], meta[META_RES]
-    i0 = max(_index((x - r - ox) / h, nx), 0)
-    i1 = min(_index((x + r - ox) / h, nx), nx - 1)
-    j0 = max(_index((y - r - oy) / h, ny), 0)
-    j1 = min(_index((y + r - oy) / h, ny), ny - 1)
-    k0 = max(_index((z - r - oz) / h, nz), 0)
-    k1 = min(_index((z + r - oz) / h, nz), nz - 1)
+    i0, i1, j0, j1, k0, k1 = _cells(meta, nx, ny, nz, x, y, z, r)
     r2 = r * r
     for i in range(i0, i1 + 1):
         gx = _gap(x, ox + i * h, h)
@@ -196,12 +202,7 @@ def grid_sd(meta, occ, dist, x, y, z, cap):
         return cap
     R = e + dpc
     R = cap if cap < R else R
-    i0 = max(_index((x - R - ox) / h, nx), 0)
-    i1 = min(_index((x + R - ox) / h, nx), nx - 1)
-    j0 = max(_index((y - R - oy) / h, ny), 0)
-    j1 = min(_index((y + R - oy) / h, ny), ny - 1)
-    k0 = max(_index((z - R - oz) / h, nz), 0)
-    k1 = min(_index((z + R - oz) / h, nz), nz - 1)
+    i0, i1, j0, j1, k0, k1 = _cells(meta, nx, ny, nz, x, y, z, R)
     best = cap
     hh = 0.5 * h
     for i in range(i0, i1 + 1):
