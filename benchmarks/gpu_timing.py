@@ -216,7 +216,7 @@ def main() -> int:
             print(f"K={K:6d} N={args.N} {backend:4s}  median {r['median_ms']:.3f}  p99 {r['p99_ms']:.3f}  "
                   f"max {r['max_ms']:.3f} ms  (build {r['build_s']:.1f} s){extra}", flush=True)
     res["timing"] = rows
-    print(f"\n| K | backend | median ms | p99 ms | max ms | rollouts ms | update ms |")
+    print("\n| K | backend | median ms | p99 ms | max ms | rollouts ms | update ms |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['K']} | {r['backend']} | {r['median_ms']:.3f} | {r['p99_ms']:.3f} | {r['max_ms']:.3f} | "

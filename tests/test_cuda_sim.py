@@ -26,7 +26,6 @@ import pytest
 import quadmppi as qm
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.controller import MPPIController
-from quadmppi.mppi.cost import C_OBS
 from quadmppi.mppi.kernels import rollout_costs, weighted_update
 from quadmppi.mppi.noise import NORMALS, iteration_key
 

@@ -19,5 +19,6 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Command", "FlightLog", "MPCController", "MPPIConfig", "MPPIController", "PlantParams", "SE3Controller",
-    "Scene", "Trajectory", "VehicleParams", "fly", "reference", "scenes", "sim", "trajectories",
+    "Scene", "Trajectory", "VehicleParams", "experiments", "fly", "reference", "scenes", "sim", "trajectories",
+    "world",
 ]

@@ -1,7 +1,6 @@
 """The MPPI controller of the paper (Alg. 1 with the interpolated nominal of Sec. IV-B)."""
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import math

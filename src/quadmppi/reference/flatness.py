@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["flat_to_state", "quat_to_rot", "rot_to_quat", "quat_continuous"]
+__all__ = ["flat_to_state", "quat_to_rot", "rot_to_quat"]
 
 _EPS = 1e-9
 
@@ -91,22 +91,6 @@ def rot_to_quat(r: np.ndarray) -> np.ndarray:
     q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
     q *= np.where(q[:, 0] < 0.0, -1.0, 1.0)[:, None]
     return q.reshape(lead + (4,))
-
-
-def quat_continuous(q: np.ndarray) -> np.ndarray:
-    """Flip signs along axis 0 so that consecutive quaternions lie in the same hemisphere.
-
-    q and −q are the same rotation; the first sample keeps its sign and each later one
-    is negated when its dot product with the (already corrected) previous one is < 0.
-    """
-    q = np.asarray(q, dtype=np.float64)
-    if q.shape[0] < 2:
-        return q
-    flip = np.einsum("ij,ij->i", q[1:], q[:-1]) < 0.0
-    sign = np.cumprod(np.where(flip, -1.0, 1.0))
-    out = q.copy()
-    out[1:] *= sign[:, None]
-    return out
 
 
 def flat_to_state(
