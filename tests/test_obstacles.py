@@ -90,3 +90,16 @@ def test_fly_with_a_bad_scene_file_exits_2(tmp_path, capsys):
     assert main(["fly", "circle", "--scene", str(bad)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "radius" in err
+
+
+def test_fly_with_a_scene_uses_the_obstacle_configuration():
+    # `quadmppi fly T --scene S` flies what `quadmppi obstacles` flies; without a scene the
+    # free-space default; "paper" stays Table II either way.
+    from quadmppi.experiments.common import make_controller
+    from quadmppi.experiments.obstacles import obstacle_config
+
+    scene = qm.scenes.get("pillar")
+    cfg = make_controller("mppi", scene=scene).config
+    assert cfg == obstacle_config() and cfg.horizon == pytest.approx(1.5)
+    assert make_controller("mppi").config == qm.MPPIConfig()
+    assert make_controller("mppi", scene=scene, config="paper").config == qm.MPPIConfig.paper()

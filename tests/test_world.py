@@ -349,6 +349,18 @@ def test_segments_agree_with_dense_sampling(rng):
     assert np.array_equal(s.segment_collides(p0, p0), s.collides(p0))
 
 
+@pytest.mark.parametrize("name", ["cylinder", "box_yaw", "box_rotated", "wall"])
+def test_segments_near_one_obstacle_agree_with_dense_sampling(name, rng):
+    # short and long segments grazing the obstacle: where its bounding-box reject and the
+    # clipped sampling meet
+    shape = SHAPES[name]()
+    scene = scene_of(shape)
+    p0 = around(shape.cloud(), rng, 300, R)
+    u = rng.normal(size=(300, 3))
+    length = rng.uniform(0.05, 2.0, (300, 1))
+    segment_vs_dense(scene, p0, p0 + length * u / np.linalg.norm(u, axis=1, keepdims=True))
+
+
 def test_sphere_segment_is_exact():
     s = Scene(spheres=(Sphere([0, 0, 0], 1.0),), vehicle_radius=R)
     p0 = np.array([[-2.0, 1.2499, 0.0], [-2.0, 1.2501, 0.0]])
@@ -382,12 +394,15 @@ def test_packed_layout(rng):
     meta, sph, cyl, box, occ, dist = s.packed()
     assert meta.shape == (col.META_SIZE,) and meta[col.META_RADIUS] == 0.3 and meta[col.META_STEP] == 0.3
     assert sph.tolist() == [[1.0, 2.0, 3.0, 0.5]]
-    assert cyl.shape == (0, 5) and box.shape == (len(s.walls[0].pieces()), 15)
+    assert cyl.shape == (0, 5) and box.shape == (len(s.walls[0].pieces()), 18)
     assert occ.shape == (0, 0, 0) and occ.dtype == np.uint8 and dist.shape == (0, 0, 0)
     assert all(a.dtype in (np.float64, np.uint8) and a.flags.c_contiguous and not a.flags.writeable for a in s.packed())
     b = Box.yawed([1, 2, 3], [0.1, 0.2, 0.3], 0.5)
     row = Scene(boxes=(b,)).packed()[3][0]
-    np.testing.assert_array_equal(row, [1, 2, 3, 0.1, 0.2, 0.3, *rot(0.5).reshape(-1)])
+    np.testing.assert_array_equal(row[:15], [1, 2, 3, 0.1, 0.2, 0.3, *rot(0.5).reshape(-1)])
+    # then the half-extents of the world bounding box: from the 8 corners
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * [0.1, 0.2, 0.3]
+    np.testing.assert_allclose(row[15:], np.abs(corners @ rot(0.5).T).max(axis=0), rtol=1e-12)
     g = random_grid(rng)
     meta, *_, occ, dist = Scene(grid=g).packed()
     assert occ.shape == g.shape and dist.shape == g.shape

@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser("fly", help="fly one controller along a trajectory on the simulated plant")
     f.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
     f.add_argument("--controller", default="mppi", choices=CONTROLLERS, help="controller (default mppi)")
-    f.add_argument("--config", default="default", choices=CONFIGS, help="MPPI configuration: tuned default or Table II")
+    f.add_argument("--config", default="default", choices=CONFIGS, help="MPPI configuration: tuned default (with --scene: the obstacle one, K = 8192 and a 1.5 s horizon) or Table II")
     f.add_argument("--loops", type=_positive_int, default=3, help="loops of the trajectory (default 3)")
     f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
     f.add_argument("--N", type=_positive_int, default=None, help="prediction steps (default: the config's)")
@@ -108,18 +108,21 @@ def cmd_obstacles(args) -> int:
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)
             ob.write_figures(sc, log, snap, cfg.c_obs, args.out)
-    head = f"{'scene':24s} {'trajectory':15s} {'loops':>5s} {'collisions':>10s} {'min clear.':>10s} {'error':>8s} {'error away':>10s} {'longest lag':>11s}"
-    print(f"MPPI through obstacles (horizon {cfg.horizon:.1f} s, margin {cfg.obstacle_margin} m); errors [m], lag = longest time > 1 m behind [s]")
+    head = (f"{'scene':24s} {'trajectory':15s} {'loops':>5s} {'collisions':>10s} {'min clear.':>10s} {'error':>8s} "
+            f"{'error away':>10s} {'longest lag':>11s} {'p99 [ms]':>8s}")
+    print(f"MPPI through obstacles (K = {cfg.K}, horizon {cfg.horizon:.1f} s, margin {cfg.obstacle_margin} m); "
+          "errors [m], lag = longest time > 1 m behind [s], p99 = iteration time")
     print(head)
     print("-" * len(head))
     for r in runs:
         print(f"{r.scene:24s} {r.trajectory:15s} {r.loops:5d} {r.collisions:10d} {r.min_clearance_m:10.3f} "
-              f"{r.error_mean_m:8.3f} {r.error_away_m:10.3f} {r.longest_lag_s:11.2f}")
+              f"{r.error_mean_m:8.3f} {r.error_away_m:10.3f} {r.longest_lag_s:11.2f} {r.iteration_p99_ms:8.2f}")
     if args.out is not None:
         print(f"wrote pictures into {args.out}/")
     if args.json is not None:
         write_json(args.json, {"runs": [{k: r.as_dict()[k] for k in ("scene", "trajectory", "loops", "collisions",
-                                        "min_clearance_m", "error_mean_m", "error_away_m", "longest_lag_s")}
+                                        "min_clearance_m", "error_mean_m", "error_away_m", "longest_lag_s",
+                                        "iteration_p99_ms")}
                                         for r in runs]})
     return 1 if any(r.collisions or r.diverged for r in runs) else 0
 

@@ -10,12 +10,21 @@ SCENES = ("pillar", "slanted_circle_pillars", "line_walls")
 FREE_CLEARANCE = 1.0  # m: a sample is "away from obstacles" when reference and drone are this clear
 
 
+OBSTACLE_K = 8192  # rollouts: see obstacle_config
+
+
 def obstacle_config():
-    """`MPPIConfig()` with the paper's 1.5 s horizon (dt = 0.1 s, N = 15): dodging a wall at
-    12 m/s needs to see it coming; the 0.75 s horizon of the default tracks best in free space."""
+    """`MPPIConfig()` with the paper's 1.5 s horizon (dt = 0.1 s, N = 15) and K = 8192 rollouts.
+
+    Dodging a wall at 12 m/s needs to see it coming; the 0.75 s horizon of the default tracks
+    best in free space. The detours around the pillars and through the windows are narrow
+    sets of input sequences, which 896 samples find late: with 8192 the mean error away from
+    obstacles over 30 loops drops from 0.47 to 0.35 m (slanted circle) and 0.56 to 0.40 m
+    (walls), and one iteration with the collision checks still takes p99 < 10 ms on a 2-core
+    CPU (README, "Obstacles"). K = 896 was the paper's GPU budget, not an optimum."""
     from ..mppi import MPPIConfig
 
-    return MPPIConfig().replace(dt=0.1)
+    return MPPIConfig().replace(dt=0.1, K=OBSTACLE_K)
 
 
 def away_mask(scene, log) -> np.ndarray:
@@ -67,6 +76,7 @@ class ObstacleRun:
     error_mean_m: float
     error_away_m: float
     longest_lag_s: float
+    iteration_p99_ms: float
     diverged: bool
 
     def as_dict(self) -> dict:
@@ -97,7 +107,7 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
         scene=scene.name, trajectory=traj.name, loops=loops, collisions=m["collisions"],
         min_clearance_m=m["min_clearance_m"], error_mean_m=m["error_mean_m"],
         error_away_m=float(err[away].mean()) if away.any() else float("nan"),
-        longest_lag_s=longest_lag(log), diverged=m["diverged"],
+        longest_lag_s=longest_lag(log), iteration_p99_ms=m["iteration_ms"]["p99"], diverged=m["diverged"],
     )
     return run, log, snap.taken
 

@@ -9,7 +9,7 @@ from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..model.dynamics import P_SIZE, feasible_input, rk4_step
-from ..world.collision import segment_in_collision
+from ..world.collision import obstacle_count, segment_in_collision
 from .cost import C_OBS, C_SIZE, input_cost, tracking_cost
 from .noise import normals4
 
@@ -89,8 +89,7 @@ def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, k
     s0, s1, s2, s3 = std[0], std[1], std[2], std[3]
     l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
     h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
-    meta, sph, cyl, box, occ, dist = S
-    obstacles = sph.shape[0] + cyl.shape[0] + box.shape[0] + occ.shape[0] > 0
+    n_obs = obstacle_count(S)
     c_obs = C[C_OBS]
     blocks = (K + LANES - 1) // LANES
     for blk in prange(blocks):
@@ -134,7 +133,7 @@ def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, k
                 W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
                 W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
                 W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
-            if obstacles:  # eq. 22 on the motion of this step (branchy: kept out of the lane loop)
+            if n_obs > 0:  # eq. 22 on the motion of this step (branchy: kept out of the lane loop)
                 for i in range(n):
                     if segment_in_collision(S, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
                                             W[0, i], W[1, i], W[2, i]):

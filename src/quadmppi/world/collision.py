@@ -5,9 +5,10 @@ Every query takes the packed scene `S = scene.packed()`, a tuple of six plain ar
     S[0] meta       float64 (8,)      META_* slots below (vehicle radius r, segment step, grid)
     S[1] spheres    float64 (ns, 4)   cx, cy, cz, radius
     S[2] cylinders  float64 (nc, 5)   x, y, radius, z_min, z_max        (vertical axis)
-    S[3] boxes      float64 (nb, 15)  cx, cy, cz, hx, hy, hz, R00 … R22 (R row-major, body→world:
+    S[3] boxes      float64 (nb, 18)  cx, cy, cz, hx, hy, hz, R00 … R22 (R row-major, body→world:
                                       its columns are the box axes; walls arrive here as the
-                                      solid pieces left around their windows)
+                                      solid pieces left around their windows), then ex, ey, ez:
+                                      the half-extents of the box's world-axis bounding box
     S[4] occupancy  uint8 (nx, ny, nz) voxel grid, 1 = occupied; shape (0, 0, 0) without a grid
     S[5] distance   float64 (nx, ny, nz) distance from each cell centre to the nearest occupied
                                       cell centre [m] (prunes the clearance search)
@@ -26,8 +27,11 @@ which is ≤ 0 but may be nearer 0 than the union's depth (at seams between piec
 grid's term saturates at `r + max_clearance` so that its cost is bounded; space outside
 the grid is free. Being a minimum of 1-Lipschitz functions, clearance is 1-Lipschitz in p.
 
-A segment is tested against spheres exactly (closest point of the segment). For every
-other obstacle it is clipped to the obstacle's bounding box grown by r, and that part is
+A segment is tested against spheres exactly (closest point of the segment). Any other
+obstacle whose world bounding box, grown by r, misses the segment's own bounding box is
+skipped at the cost of a few comparisons (most obstacles, for most rollout steps: the
+divisions of the clip below are what the collision check spends its time on). Otherwise
+the segment is clipped to the obstacle's bounding box grown by r, and that part is
 sampled at points at most h = meta[META_STEP] apart (h = r, floored at 2 cm), its ends
 included: it is reported in collision whenever it comes within (√3/2) r of an obstacle
 (its chord through the ball of radius r about the nearest obstacle point is then ≥ r ≥ h,
@@ -55,7 +59,7 @@ META_RES = 5  # grid cell edge [m]
 META_CAP = 6  # grid clearance saturates at this value [m]
 META_SIZE = 8
 
-SPHERE_COLS, CYLINDER_COLS, BOX_COLS = 4, 5, 15
+SPHERE_COLS, CYLINDER_COLS, BOX_COLS = 4, 5, 18
 MAX_SEGMENT_SAMPLES = 4096  # a longer segment is sampled more coarsely than h
 HALF_SQRT3 = 0.8660254037844386
 
@@ -310,6 +314,19 @@ def _segment_dist(x0, y0, z0, dx, dy, dz, l2, cx, cy, cz):
 
 
 @_jit
+def bbox_overlap(mx, my, mz, wx, wy, wz, cx, cy, cz, ex, ey, ez):
+    """Whether the boxes centre m ± half-widths w and centre c ± half-extents e intersect."""
+    return abs(mx - cx) <= wx + ex and abs(my - cy) <= wy + ey and abs(mz - cz) <= wz + ez
+
+
+@_jit
+def obstacle_count(S):
+    """Number of obstacles for `obstacle_bbox`: spheres, cylinders, boxes, then the grid (one)."""
+    meta, sph, cyl, box, occ, dist = S
+    return sph.shape[0] + cyl.shape[0] + box.shape[0] + (1 if occ.shape[0] > 0 else 0)
+
+
+@_jit
 def segment_in_collision(S, x0, y0, z0, x1, y1, z1):
     """True iff the straight motion p0 → p1 touches an obstacle: exact for spheres; for the
     others the segment is clipped to the obstacle's bounding box grown by r and that part
@@ -328,8 +345,14 @@ def segment_in_collision(S, x0, y0, z0, x1, y1, z1):
     for i in range(sph.shape[0]):
         if _segment_dist(x0, y0, z0, dx, dy, dz, l2, sph[i, 0], sph[i, 1], sph[i, 2]) <= sph[i, 3] + r:
             return True
+    # the segment's bounding box, as centre ± half-width per axis
+    mx, my, mz = x0 + 0.5 * dx, y0 + 0.5 * dy, z0 + 0.5 * dz
+    wx, wy, wz = 0.5 * abs(dx) + r, 0.5 * abs(dy) + r, 0.5 * abs(dz) + r
     for i in range(cyl.shape[0]):
         e = cyl[i, 2] + r
+        if not bbox_overlap(mx, my, mz, wx, wy, wz, cyl[i, 0], cyl[i, 1], 0.5 * (cyl[i, 3] + cyl[i, 4]),
+                            cyl[i, 2], cyl[i, 2], 0.5 * (cyl[i, 4] - cyl[i, 3])):
+            continue
         s0, s1 = _clip(x0, y0, z0, dx, dy, dz, cyl[i, 0] - e, cyl[i, 1] - e, cyl[i, 3] - r,
                        cyl[i, 0] + e, cyl[i, 1] + e, cyl[i, 4] + r)
         if s0 > s1:
@@ -340,6 +363,9 @@ def segment_in_collision(S, x0, y0, z0, x1, y1, z1):
             if sd_cylinder(cyl, i, x0 + s * dx, y0 + s * dy, z0 + s * dz) <= r:
                 return True
     for i in range(box.shape[0]):
+        if not bbox_overlap(mx, my, mz, wx, wy, wz, box[i, 0], box[i, 1], box[i, 2], box[i, 15], box[i, 16],
+                            box[i, 17]):
+            continue
         # local frame: q = Rᵀ(p − c), direction Rᵀ d
         ax, ay, az = x0 - box[i, 0], y0 - box[i, 1], z0 - box[i, 2]
         qx = box[i, 6] * ax + box[i, 9] * ay + box[i, 12] * az

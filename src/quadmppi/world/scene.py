@@ -172,7 +172,9 @@ class Box:
         return cls(centre, half_extents, yaw_matrix(_real("yaw", yaw, unit="rad")))
 
     def row(self) -> list[float]:
-        return [*self.centre, *self.half_extents, *self.rotation.reshape(-1)]
+        # world half-extents of the rotated box, e_a = Σ_b |R_ab| h_b: the segment test's cheap reject
+        ext = np.abs(self.rotation) @ np.asarray(self.half_extents, dtype=np.float64)
+        return [*self.centre, *self.half_extents, *self.rotation.reshape(-1), *ext]
 
 
 @dataclass(frozen=True, eq=False)
