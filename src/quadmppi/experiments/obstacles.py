@@ -17,11 +17,10 @@ def obstacle_config():
     """`MPPIConfig()` with the paper's 1.5 s horizon (dt = 0.1 s, N = 15) and K = 8192 rollouts.
 
     Dodging a wall at 12 m/s needs to see it coming; the 0.75 s horizon of the default tracks
-    best in free space. The detours around the pillars and through the windows are narrow
-    sets of input sequences, which 896 samples find late: with 8192 the mean error away from
-    obstacles over 30 loops drops from 0.47 to 0.35 m (slanted circle) and 0.56 to 0.40 m
-    (walls), and one iteration with the collision checks still takes p99 < 10 ms on a 2-core
-    CPU (README, "Obstacles"). K = 896 was the paper's GPU budget, not an optimum."""
+    best in free space. The detours round a pillar and through a window are narrow sets of
+    input sequences, which the paper's 896 samples (its GPU budget) find late; the error away
+    from obstacles falls with K up to 8192, where an iteration with the collision checks
+    still fits the 10 ms of 100 Hz on a 2-core CPU (`benchmarks/obstacle_rollouts.py`).
     from ..mppi import MPPIConfig
 
     return MPPIConfig().replace(dt=0.1, K=OBSTACLE_K)
