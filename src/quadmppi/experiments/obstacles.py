@@ -20,7 +20,7 @@ def obstacle_config():
     best in free space. The detours round a pillar and through a window are narrow sets of
     input sequences, which the paper's 896 samples (its GPU budget) find late; the error away
     from obstacles falls with K up to 8192, where an iteration with the collision checks
-    still fits the 10 ms of 100 Hz on a 2-core CPU (`benchmarks/obstacle_rollouts.py`).
+    still fits the 10 ms of 100 Hz on a 2-core CPU (`benchmarks/obstacle_rollouts.py`)."""
     from ..mppi import MPPIConfig
 
     return MPPIConfig().replace(dt=0.1, K=OBSTACLE_K)
