@@ -106,3 +106,41 @@ def test_timing_command_json_and_plot(tmp_path, capsys):
         assert 0 < x["median_ms"] <= x["p99_ms"] <= x["max_ms"]
     assert (tmp_path / "timing_cpu.png").exists()
     assert "median ms" in capsys.readouterr().out
+
+
+def test_faults_command_table_json_and_figure(tmp_path, capsys):
+    js, out = tmp_path / "f.json", tmp_path / "f"
+    fault_file = tmp_path / "heavy.toml"
+    fault_file.write_text('[vehicle]\nmass_scale = 1.3\n')
+    argv = ["faults", "--faults", "mass+20", str(fault_file), "--trajectories", "circle", "--loops", "1",
+            "--controllers", "mppi,mppi-plain,se3", "--json", str(js), "--out", str(out), "--no-progress"]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "mass+20" in text and "heavy" in text and "η̂ / η" in text
+    runs = json.loads(js.read_text())["runs"]
+    assert [(r["fault"], r["controller"]) for r in runs] == [
+        (f, c) for f in ("mass+20", "heavy") for c in ("mppi", "mppi-plain", "se3")]
+    for r in runs:
+        assert {"fault", "trajectory", "controller", "error_mean_m", "error_max_m", "diverged"} <= set(r)
+        assert 0 <= r["error_mean_m"] <= r["error_max_m"] and r["diverged"] is False
+    by = {(r["fault"], r["controller"]): r for r in runs}
+    for f, m in (("mass+20", 1.2), ("heavy", 1.3)):
+        assert by[(f, "mppi")]["thrust_scale_true"] == pytest.approx(1 / m, rel=1e-6)
+        assert by[(f, "mppi")]["thrust_scale_est"] == pytest.approx(1 / m, rel=0.03)
+        assert by[(f, "mppi")]["error_mean_m"] < by[(f, "mppi-plain")]["error_mean_m"]
+    assert (out / "faults.png").stat().st_size > 10_000
+    assert (out / "faults.csv").read_text().count("\n") == 7
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["faults", "--faults", "windy"], "windy"),
+    (["faults", "--controllers", "mppi,pid"], "pid"),
+])
+def test_faults_rejects_bad_names(capsys, argv, word):
+    try:
+        code = main(argv)
+    except SystemExit as e:
+        code = e.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and word in err and "Traceback" not in err

@@ -8,7 +8,8 @@ import pytest
 from quadmppi.model.dynamics import derivative, feasible_input, rk4_step
 from quadmppi.vehicle import VehicleParams
 
-VEH = VehicleParams.paper_sim()
+# The reference vectors are eq. 6 as printed: no drag, no external wrench, η = 1.
+VEH = VehicleParams.paper_sim().replace(drag_linear=0.0)
 P = VEH.as_array()
 
 
@@ -108,3 +109,83 @@ def test_rk4_agrees_with_fine_integration():
         fine = _euler_fine(x, f, tau, 0.1, 10000)
         np.testing.assert_allclose(coarse, fine, atol=2e-6)
         assert np.linalg.norm(coarse[3:7]) == pytest.approx(1.0, abs=1e-14)
+
+
+# ------------------------------------------------------- drag and the disturbance slots
+
+
+def _packed(veh=VEH, force=(0.0, 0.0, 0.0), torque=(0.0, 0.0, 0.0), eta=1.0):
+    from quadmppi.model.dynamics import P_ETA, P_FEXT, P_TEXT
+
+    P = veh.as_array()
+    P[P_FEXT:P_FEXT + 3] = force
+    P[P_TEXT:P_TEXT + 3] = torque
+    P[P_ETA] = eta
+    return P
+
+
+def _level(v=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0)):
+    x = np.zeros(13)
+    x[3] = 1.0
+    x[7:10] = v
+    x[10:13] = w
+    return x
+
+
+def test_default_disturbance_slots_leave_eq6_unchanged():
+    """η = 1, no wrench: the packed vector's new slots change nothing of eq. 6."""
+    rng = np.random.default_rng(5)
+    veh = VEH.replace(drag_linear=0.3, drag_quadratic=0.02)
+    for _ in range(20):
+        x = _level(rng.normal(0, 3, 3), rng.normal(0, 1, 3))
+        x[3:7] = rng.normal(size=4)
+        x[3:7] /= np.linalg.norm(x[3:7])
+        f, tau = rng.uniform(5, 40), rng.normal(0, 0.1, 3)
+        d0 = np.array(derivative(VEH.as_array(), tuple(x), f, *tau))
+        d1 = np.array(derivative(veh.as_array(), tuple(x), f, *tau))
+        v = x[7:10]
+        drag = (0.3 + 0.02 * np.linalg.norm(v)) * v / VEH.mass
+        np.testing.assert_allclose(d1[7:10], d0[7:10] - drag, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.delete(d1, [7, 8, 9]), np.delete(d0, [7, 8, 9]), rtol=0, atol=0)
+
+
+def test_drag_gives_the_terminal_velocity():
+    """Thrust tilted to push with horizontal force F against k₁ v + k₂ v²: the model settles at
+    the speed where drag balances it (vertical balance by the thrust's z component)."""
+    k1, k2 = 0.3, 0.02
+    veh = VEH.replace(drag_linear=k1, drag_quadratic=k2)
+    P = veh.as_array()
+    tilt = 0.2  # rad, about the body y axis: thrust leans towards +x
+    x = _level()
+    x[3], x[5] = np.cos(tilt / 2), np.sin(tilt / 2)
+    f = veh.hover_thrust / np.cos(tilt)
+    push = f * np.sin(tilt)
+    v_term = (-k1 + np.sqrt(k1 * k1 + 4 * k2 * push)) / (2 * k2)
+    xt = tuple(x)
+    for _ in range(6000):  # 60 s at 10 ms
+        xt = rk4_step(P, xt, f, 0.0, 0.0, 0.0, 0.01)
+    assert xt[7] == pytest.approx(v_term, rel=1e-6)
+    assert abs(xt[9]) < 1e-9
+
+
+def test_external_force_torque_and_thrust_scale_enter_newton_euler():
+    """v̇ = (η f R e_z + f_ext)/m − g e_z and ω̇ = J⁻¹(τ + τ_ext − ω × Jω), checked at a hover state."""
+    f_ext, t_ext, eta = np.array([1.0, -2.0, 0.5]), np.array([0.02, -0.01, 0.005]), 0.8
+    P = _packed(force=f_ext, torque=t_ext, eta=eta)
+    x = _level()
+    f, tau = 15.0, np.array([0.01, 0.02, -0.003])
+    d = np.array(derivative(P, tuple(x), f, *tau))
+    expected_a = (np.array([0.0, 0.0, eta * f]) + f_ext) / VEH.mass - np.array([0.0, 0.0, VEH.gravity])
+    np.testing.assert_allclose(d[7:10], expected_a, rtol=1e-12)
+    np.testing.assert_allclose(d[10:13], (tau + t_ext) / np.array(VEH.inertia), rtol=1e-12)
+    # the hover thrust of a vehicle that produces η of its command: m g / η holds it
+    P = _packed(eta=eta)
+    d = derivative(P, tuple(x), VEH.hover_thrust / eta, 0.0, 0.0, 0.0)
+    assert d[9] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_drag_coefficients_are_validated():
+    with pytest.raises(ValueError, match="drag_linear"):
+        VEH.replace(drag_linear=-0.1)
+    with pytest.raises(ValueError, match="drag_quadratic"):
+        VEH.replace(drag_quadratic=float("nan"))

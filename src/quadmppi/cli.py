@@ -9,6 +9,9 @@ from .experiments.common import CONTROLLERS
 
 CONFIGS = ("default", "paper")
 TRAJECTORIES = ("eight", "slanted_circle", "line", "circle")
+_FAULT_CONTROLLERS = ("mppi", "mppi-plain", "se3", "se3-plain")  # experiments.faults.CONTROLLERS (not imported: startup time)
+_FAULT_NAMES = ("none", "mass+20", "mass-15", "rotors-85", "rotor1-70", "drag", "wind", "dryden-light",
+                "dryden-moderate", "dryden-severe", "gusts", "battery", "battery-comp", "estimator", "delay", "all")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,6 +74,18 @@ def build_parser() -> argparse.ArgumentParser:
     tm.add_argument("--out", type=Path, default=None, help="directory for the Fig. 3 plot")
     tm.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     tm.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    fa = sub.add_parser("faults", help="fly every (fault × trajectory × controller) on a plant the model gets wrong")
+    fa.add_argument("--loops", type=_positive_int, default=3, help="loops per run (default 3)")
+    fa.add_argument("--faults", nargs="+", default=None, metavar="NAME",
+                    help="presets (default all: " + ", ".join(_FAULT_NAMES) + ") or fault TOML files")
+    fa.add_argument("--controllers", type=_names(_FAULT_CONTROLLERS), default=["mppi", "se3"],
+                    help="comma-separated, of " + ",".join(_FAULT_CONTROLLERS) + " (default mppi,se3)")
+    fa.add_argument("--trajectories", type=_names(TRAJECTORIES), default=list(TRAJECTORIES), help="comma-separated (default all four)")
+    fa.add_argument("--seed", type=_nonneg_int, default=0)
+    fa.add_argument("--out", type=Path, default=None, help="directory for the figure (faults.png) and faults.csv")
+    fa.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
+    fa.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     t = sub.add_parser("table3", help="Table III: MPPI, MPC and SE(3) on the four trajectories")
     t.add_argument("--loops", type=_positive_int, default=20, help="loops per run (default 20, as the paper)")
@@ -178,6 +193,34 @@ def cmd_table3(args) -> int:
     return 1 if any(r["results"][c]["diverged"] for r in rows for c in r["results"]) else 0
 
 
+def cmd_faults(args) -> int:
+    import sys
+    import time
+
+    from .experiments import faults as fx
+    from .io import write_json
+
+    t0 = time.perf_counter()
+    runs = fx.run_faults(args.faults, args.trajectories, args.controllers, loops=args.loops, seed=args.seed,
+                         progress=not args.no_progress and sys.stderr.isatty())
+    wall = time.perf_counter() - t0
+    print(f"Tracking under faults, {args.loops} loops each, seed {args.seed}: error mean (max) [m]; "
+          "η̂ / η: MPPI's thrust-scale estimate / truth; |f̂−f| / |f|: its force error / the force the model lacks "
+          "(means over the last loop)")
+    print(fx.format_table(runs))
+    print(f"wall time {wall:.0f} s")
+    if args.out is not None:
+        from .plots import plot_faults
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        plot_faults(runs, args.out / "faults.png")
+        fx.write_csv(runs, args.out / "faults.csv")
+        print(f"wrote {args.out}/faults.png and faults.csv")
+    if args.json is not None:
+        write_json(args.json, {**fx.to_json(runs, args.loops, args.seed), "wall_time_s": wall})
+    return 1 if any(r.diverged for r in runs) else 0
+
+
 def _make_controller(args, scene=None):
     from .experiments.common import make_controller
 
@@ -251,7 +294,8 @@ def cmd_fly(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing}[args.command](args)
+        return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing,
+                "faults": cmd_faults}[args.command](args)
     except (ValueError, OSError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")

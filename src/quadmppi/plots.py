@@ -136,3 +136,54 @@ def plot_scene_loops(scene, log, path, title: str = "") -> None:
     ax.set_title(title or f"{scene.name}: {log.collisions} collisions, min clearance {log.min_clearance:.2f} m")
     ax.legend(loc="upper left", fontsize=8)
     _save(fig, path)
+
+
+def plot_faults(runs, path: str | os.PathLike, bound: float | None = 0.10) -> None:
+    """Fault suite: tracking error mean (bar) and max (tick) per fault, one panel per trajectory,
+    one bar per controller; a dashed line at `bound`."""
+    faults = list(dict.fromkeys(r.fault for r in runs))
+    trajs = list(dict.fromkeys(r.trajectory for r in runs))
+    ctrls = list(dict.fromkeys(r.controller for r in runs))
+    by = {(r.fault, r.trajectory, r.controller): r for r in runs}
+    fig, axes = plt.subplots(len(trajs), 1, figsize=(max(8.0, 0.55 * len(faults) * len(ctrls)), 2.6 * len(trajs)),
+                             sharex=True, squeeze=False)
+    width = 0.8 / max(1, len(ctrls))
+    x = np.arange(len(faults))
+    for ax, t in zip(axes[:, 0], trajs):
+        for i, c in enumerate(ctrls):
+            mean = np.array([by[(f, t, c)].error_mean_m if (f, t, c) in by else np.nan for f in faults])
+            mx = np.array([by[(f, t, c)].error_max_m if (f, t, c) in by else np.nan for f in faults])
+            xs = x - 0.4 + width * (i + 0.5)
+            ax.bar(xs, mean, width, label=c, color=f"C{i}")
+            ax.plot(xs, mx, "_", color=f"C{i}", ms=8, mew=1.5)
+        if bound is not None:
+            ax.axhline(bound, color="k", ls="--", lw=0.8)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"{t}\nerror [m]")
+        ax.grid(axis="y", alpha=0.3, which="both")
+    axes[0, 0].legend(ncol=len(ctrls), loc="upper left", fontsize=8, title="bar: mean, tick: max", title_fontsize=8)
+    axes[-1, 0].set_xticks(x, faults, rotation=35, ha="right")
+    axes[0, 0].set_title("Tracking error under faults" + (f" (dashed: {bound:.2f} m)" if bound is not None else ""))
+    _save(fig, path)
+
+
+def plot_estimate(log, vehicle, plant, path: str | os.PathLike, title: str = "") -> None:
+    """The observer's thrust scale and force estimates against the plant's truth over one flight."""
+    from .experiments.faults import truth
+
+    eta, force = truth(log, vehicle, plant)
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    axes[0].plot(log.t, eta, "k-", lw=1.0, label="true η")
+    axes[0].plot(log.t, log.estimate[:, 3], "C3-", lw=1.0, label="estimated η̂")
+    axes[0].set_ylabel("thrust scale")
+    axes[0].legend(loc="lower right", fontsize=8)
+    for i, name in enumerate("xyz"):
+        axes[1].plot(log.t, force[:, i], f"C{i}-", lw=0.8, alpha=0.6, label=f"true f_{name}")
+        axes[1].plot(log.t, log.estimate[:, i], f"C{i}--", lw=1.2, label=f"f̂_{name}")
+    axes[1].set_ylabel("force the model lacks [N]")
+    axes[1].set_xlabel("t [s]")
+    axes[1].legend(ncol=3, fontsize=7, loc="lower right")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title or f"{log.trajectory}: observer estimate vs truth")
+    _save(fig, path)

@@ -28,10 +28,19 @@ class VehicleParams:
     omega_xy_max: float = 10.0  # rad/s, limit on commanded roll/pitch rate
     omega_z_max: float = 2.0  # rad/s, limit on commanded yaw rate
     gravity: float = GRAVITY  # m/s²
+    # Aerodynamic drag on the air-relative velocity v_a: F = −(drag_linear + drag_quadratic ‖v_a‖) v_a.
+    # Not in Table I: 0.04 N s/m is the plant's default (docs/plant.md), so by default the rollout
+    # model and the simulated vehicle agree about drag as they do about the mass.
+    drag_linear: float = 0.04  # N s/m
+    drag_quadratic: float = 0.0  # N s²/m²
 
     def __post_init__(self) -> None:
         for name in ("mass", "arm_length", "c_tf", "t_max", "omega_xy_max", "omega_z_max", "gravity"):
             _positive(name, getattr(self, name))
+        for name in ("drag_linear", "drag_quadratic"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} = {v!r}: must be a finite number >= 0")
         if len(self.inertia) != 3:
             raise ValueError(f"inertia = {self.inertia!r}: must be the 3 diagonal entries of J in kg m²")
         object.__setattr__(self, "inertia", tuple(float(v) for v in self.inertia))
@@ -80,7 +89,10 @@ class VehicleParams:
         return np.linalg.inv(self.allocation)
 
     def as_array(self) -> np.ndarray:
-        """Packed float64 vector for the kernels; layout in `model.dynamics.P_*`."""
+        """Packed float64 vector for the kernels; layout in `model.dynamics.P_*`.
+
+        The disturbance slots (external force and torque, thrust scale) hold "none": zero
+        wrench, scale 1; the controller's observer writes its estimates there."""
         gamma = self.allocation
         return np.concatenate(
             [
@@ -91,6 +103,8 @@ class VehicleParams:
                 gamma.ravel(),
                 [1.0 / self.mass],
                 [1.0 / j for j in self.inertia],
+                [self.drag_linear, self.drag_quadratic],
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
             ]
         ).astype(np.float64)
 

@@ -1,13 +1,27 @@
 """Geometric tracking on SE(3) (Lee, Leok & McClamroch 2010/2013) as the MRS UAV system flies it.
 
-Position loop (Lee et al. eq. 15 with the MRS gain set; e_p = p_ref − p, e_v = v_ref − v):
+Position loop (Lee et al. eq. 15 with the MRS gain set and MRS's integrators; e_p = p_ref − p,
+e_v = v_ref − v):
 
-    F_d = m (a_ref + K_p e_p + K_v e_v + g e_z),      K_p = diag(kp_xy, kp_xy, kp_z), K_v likewise
+    M   = m + Δm                                       (total mass: model mass + estimated difference)
+    F_d = M (a_ref + K_p e_p + K_v e_v + g e_z) + [I_w + R_z(ψ) I_b, 0],
+                                                       K_p = diag(kp_xy, kp_xy, kp_z), K_v likewise
     F   = F_d · z_b                                    (collective thrust along the current body z)
+
+ψ is the current heading of the vehicle (of its body x axis projected on the horizontal plane)
+and R_z(ψ) the 2-D rotation by ψ. The integrals are horizontal forces [N] and Δm a mass [kg];
+after the command is computed from their values so far (MRS computes, then integrates), with
+dt the time since the last period:
+
+    I_w ← clip(I_w + k_iw e_p,xy dt,          ±kiw_lim)        world integral
+    I_b ← clip(I_b + k_ib R_z(−ψ) e_p,xy dt,  ±kib_lim)        body ("fcu_untilted") integral
+    Δm  ← clip(Δm  + k_m e_p,z dt,            ±km_lim)         mass estimator (and Δm ≥ −m/2)
+
+`SE3Gains.plain()` sets k_iw = k_ib = k_m = 0: M = m, no integral, the plain Lee controller.
 
 Desired attitude (the heading construction of `reference.flatness`, MRS `so3transform` "Lee"):
 
-    z_d = F_d / ‖F_d‖ (tilt saturated),  x_c = [cos ψ, sin ψ, 0],
+    z_d = F_d / ‖F_d‖ (tilt saturated),  x_c = [cos ψ_ref, sin ψ_ref, 0],
     y_d = z_d × x_c / ‖z_d × x_c‖,       x_d = y_d × z_d,        R_d = [x_d y_d z_d]
 
 Attitude loop on SO(3), kinematic form for a body-rate output (Lee et al. eqs. 10–11 without
@@ -17,17 +31,17 @@ the torque layer; MRS `common::attitudeController`):
     ω_cmd = Rᵀ R_d ω_ref − K_q e_R,                    K_q = diag(kq_xy, kq_xy, kq_z)
 
 ω_ref is the jerk feed-forward for the *desired* attitude (MRS "jerk feedforward"), i.e. the
-flatness body rates of `reference.flatness` evaluated on R_d with c = ‖F_d‖/m:
+flatness body rates of `reference.flatness` evaluated on R_d with c = ‖F_d‖/M:
 
     ω_ref,x = −j·y_d / c,   ω_ref,y = j·x_d / c,
-    ω_ref,z = (ω_ref,x (z_d·x_c) + ψ̇ (y_d·y_c)) / (x_d·x_c).
+    ω_ref,z = (ω_ref,x (z_d·x_c) + ψ̇_ref (y_d·y_c)) / (x_d·x_c).
 
-`attitude_command` is the part after F_d; the MPC baseline reuses it unchanged.
+`attitude_command` is the part after F_d; the MPC baseline reuses it unchanged (with M = m).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -35,10 +49,11 @@ from ..command import Command, validated
 from ..reference.flatness import quat_to_rot
 from ..vehicle import VehicleParams
 
-__all__ = ["SE3Gains", "SE3Controller", "attitude_command", "desired_attitude"]
+__all__ = ["SE3Gains", "SE3Integrals", "SE3Controller", "attitude_command", "desired_attitude"]
 
 _E_Z = np.array([0.0, 0.0, 1.0])
-_MIN_SPECIFIC_THRUST = 0.5  # m/s², floor on ‖F_d‖/m in the jerk feed-forward (avoids 1/0)
+_MIN_SPECIFIC_THRUST = 0.5  # m/s², floor on ‖F_d‖/M in the jerk feed-forward (avoids 1/0)
+_MIN_MASS_FRACTION = 0.5  # the mass estimate M = m + Δm is kept >= this × m (MRS: only |Δm| <= km_lim)
 
 
 def _check_number(name: str, value, lo: float, hi: float = math.inf, lo_open: bool = False, what: str = "") -> None:
@@ -61,13 +76,36 @@ class SE3Gains:
     kq_xy: float = 5.0  # 1/s, roll/pitch attitude gain (rad/s per rad of e_R)
     kq_z: float = 5.0  # 1/s, yaw attitude gain
     max_tilt: float = math.radians(80.0)  # rad, saturation of the angle between z_d and e_z
+    # integrators and mass estimator (MRS gain manager "soft" set); SE3Gains.plain() has none
+    kiw_xy: float = 0.1  # N/(m s), world-frame horizontal position-error integral gain
+    kiw_lim: float = 10.0  # N, limit of each component of the world integral
+    kib_xy: float = 0.1  # N/(m s), body-frame ("fcu_untilted") horizontal position-error integral gain
+    kib_lim: float = 10.0  # N, limit of each component of the body integral
+    km: float = 0.5  # kg/(m s), mass estimator gain on the vertical position error
+    km_lim: float = 20.0  # kg, limit of the estimated mass difference
+
+    _NONNEGATIVE = ("kp_xy", "kv_xy", "kp_z", "kv_z", "kq_xy", "kq_z",
+                    "kiw_xy", "kiw_lim", "kib_xy", "kib_lim", "km", "km_lim")
 
     def __post_init__(self) -> None:
-        for name in ("kp_xy", "kv_xy", "kp_z", "kv_z", "kq_xy", "kq_z"):
+        for name in self._NONNEGATIVE:
             _check_number(name, getattr(self, name), 0.0)
             object.__setattr__(self, name, float(getattr(self, name)))
         _check_number("max_tilt", self.max_tilt, 0.0, math.radians(89.0), lo_open=True, what=" rad (< 89°)")
         object.__setattr__(self, "max_tilt", float(self.max_tilt))
+
+    @classmethod
+    def plain(cls, **changes) -> "SE3Gains":
+        """The gains without integrators or mass estimator (kiw_xy = kib_xy = km = 0): plain Lee et al.
+
+        `changes` override other fields as in the constructor, e.g. `SE3Gains.plain(kq_z=1.0)`.
+        """
+        return cls(**{"kiw_xy": 0.0, "kib_xy": 0.0, "km": 0.0, **changes})
+
+    @property
+    def has_integrators(self) -> bool:
+        """Whether any integrator or the mass estimator is active (a non-zero gain)."""
+        return self.kiw_xy > 0.0 or self.kib_xy > 0.0 or self.km > 0.0
 
     @property
     def kp(self) -> np.ndarray:
@@ -80,6 +118,57 @@ class SE3Gains:
     @property
     def kq(self) -> np.ndarray:
         return np.array([self.kq_xy, self.kq_xy, self.kq_z])
+
+
+def _frozen_pair(name: str, value) -> np.ndarray:
+    a = np.array(value, dtype=np.float64).reshape(-1)
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} = {value!r}: must be 2 finite numbers [N]")
+    a.flags.writeable = False
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class SE3Integrals:
+    """The SE(3) controller's changing state, replaced (never mutated) every period.
+
+    world (2,) [N]: world-frame horizontal integral I_w; body (2,) [N]: body-frame integral I_b,
+    in the heading-only ("fcu_untilted") frame; mass_difference Δm [kg]: the estimated mass is
+    m + Δm; t [s]: time of the last period, None before the first one after a reset.
+    """
+
+    world: np.ndarray = (0.0, 0.0)
+    body: np.ndarray = (0.0, 0.0)
+    mass_difference: float = 0.0
+    t: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "world", _frozen_pair("world", self.world))
+        object.__setattr__(self, "body", _frozen_pair("body", self.body))
+        _check_number("mass_difference", self.mass_difference, -math.inf, what=" kg")
+        object.__setattr__(self, "mass_difference", float(self.mass_difference))
+        if self.t is not None:
+            _check_number("t", self.t, -math.inf, what=" s (or None)")
+            object.__setattr__(self, "t", float(self.t))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, SE3Integrals):
+            return NotImplemented
+        return (np.array_equal(self.world, other.world) and np.array_equal(self.body, other.body)
+                and self.mass_difference == other.mass_difference and self.t == other.t)
+
+    __hash__ = None  # mutable-looking arrays inside: compared by value, not hashed
+
+
+def _heading(R: np.ndarray) -> float:
+    """ψ of the body x axis projected on the horizontal plane (MRS `getHeading`); 0 if it is vertical."""
+    return math.atan2(float(R[1, 0]), float(R[0, 0]))
+
+
+def _rot2(psi: float, v: np.ndarray) -> np.ndarray:
+    """R_z(ψ) v for a horizontal 2-vector."""
+    c, s = math.cos(psi), math.sin(psi)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
 
 
 def desired_attitude(force: np.ndarray, yaw: float, max_tilt: float) -> np.ndarray:
@@ -114,19 +203,22 @@ def attitude_command(
     jerk: np.ndarray,
     kq: np.ndarray,
     max_tilt: float,
+    mass: float | None = None,
 ) -> Command:
     """Thrust and body rates that realise the desired force F_d [N, world] (module docstring).
 
     state (13,) validated; yaw ψ [rad], yaw_rate ψ̇ [rad/s], jerk j [m/s³] of the reference;
-    kq (3,) attitude gains [1/s]. Thrust F_d·z_b and rates are clipped to the vehicle's limits;
-    a non-finite result becomes the hover command.
+    kq (3,) attitude gains [1/s]; mass [kg] M of the specific thrust c = ‖F_d‖/M in the jerk
+    feed-forward (default: the vehicle's mass). Thrust F_d·z_b and rates are clipped to the
+    vehicle's limits; a non-finite result becomes the hover command.
     """
     R = quat_to_rot(state[3:7])
     f = np.asarray(force, dtype=np.float64)
     Rd = desired_attitude(f, yaw, max_tilt)
     xd, yd, zd = Rd[:, 0], Rd[:, 1], Rd[:, 2]
     # jerk feed-forward of the desired attitude (flatness rates on R_d)
-    c = max(float(np.linalg.norm(f)) / vehicle.mass, _MIN_SPECIFIC_THRUST)
+    m = vehicle.mass if mass is None else float(mass)
+    c = max(float(np.linalg.norm(f)) / m, _MIN_SPECIFIC_THRUST) if m > 0.0 else _MIN_SPECIFIC_THRUST
     j = np.asarray(jerk, dtype=np.float64)
     wx = -float(j @ yd) / c
     wy = float(j @ xd) / c
@@ -152,9 +244,12 @@ def hover_command(vehicle: VehicleParams) -> Command:
 class SE3Controller:
     """Geometric SE(3) tracking controller (Lee et al.) with MRS gains; see the module docstring.
 
-    Stateless between periods: `reset` does nothing but is part of the Controller protocol.
-    With `safe_mode`, an invalid state (NaN, non-unit quaternion) gives the hover command
-    instead of a ValueError.
+    With the default gains it has MRS's world and body integrators and mass estimator; their
+    state is `integrals` (an `SE3Integrals`, replaced every period), zeroed by `reset`. The
+    first period after a reset (or construction) does not integrate, nor does a period whose
+    dt = t − t_last is not a finite number > 0. `SE3Gains.plain()` gives the controller without
+    them. With `safe_mode`, an invalid state (NaN, non-unit quaternion) gives the hover command
+    (and leaves the integrals alone) instead of a ValueError.
     """
 
     name = "se3"
@@ -167,21 +262,65 @@ class SE3Controller:
             raise ValueError(f"gains = {self.gains!r}: must be an SE3Gains")
         self.safe_mode = safe_mode
         self._kp, self._kv, self._kq = self.gains.kp, self.gains.kv, self.gains.kq
+        self._integrals = SE3Integrals()
+
+    @property
+    def integrals(self) -> SE3Integrals:
+        """The integrals and mass difference the next period's force will use (read-only)."""
+        return self._integrals
+
+    @property
+    def mass_estimate(self) -> float:
+        """M = m + Δm [kg], the total mass the next period's force will use."""
+        return self._total_mass(self._integrals)
 
     def reset(self, state: np.ndarray | None = None, t: float = 0.0) -> None:
-        """Nothing to reset (no integrators)."""
+        """Zero the integrals and the mass difference; the next step does not integrate."""
+        self._integrals = SE3Integrals()
 
     def desired_acceleration(self, state: np.ndarray, ref) -> np.ndarray:
-        """a_d = a_ref + K_p e_p + K_v e_v [m/s²] from row 0 of a ReferenceSample."""
+        """a_d = a_ref + K_p e_p + K_v e_v [m/s²] from row 0 of a ReferenceSample.
+
+        The PD part only (no integrals, nor mass): F_d = M (a_d + g e_z) + [I_w + R_z(ψ) I_b, 0].
+        """
         return ref.a[0] + self._kp * (ref.p[0] - state[0:3]) + self._kv * (ref.v[0] - state[7:10])
 
+    def _total_mass(self, integ: SE3Integrals) -> float:
+        return self.vehicle.mass + integ.mass_difference
+
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
-        """One control period at time t [s]: F_d from the position loop, then `attitude_command`."""
+        """One control period at time t [s]: F_d from the position loop, then `attitude_command`.
+
+        The force uses the integrals so far; they are updated afterwards for the next period.
+        """
         x = validated(state, self.safe_mode)
         if x is None:
             return hover_command(self.vehicle)
-        ref = trajectory.sample(float(t), mass=self.vehicle.mass, gravity=self.vehicle.gravity)
+        t = float(t)
+        ref = trajectory.sample(t, mass=self.vehicle.mass, gravity=self.vehicle.gravity)
         v = self.vehicle
-        force = v.mass * (self.desired_acceleration(x, ref) + v.gravity * _E_Z)
-        return attitude_command(v, x, force, float(ref.yaw[0]), float(ref.yaw_rate[0]), ref.j[0],
-                                self._kq, self.gains.max_tilt)
+        integ = self._integrals
+        mass = self._total_mass(integ)
+        force = mass * (self.desired_acceleration(x, ref) + v.gravity * _E_Z)
+        psi = 0.0
+        if self.gains.has_integrators:
+            psi = _heading(quat_to_rot(x[3:7]))
+            force[0:2] += integ.world + _rot2(psi, integ.body)
+        cmd = attitude_command(v, x, force, float(ref.yaw[0]), float(ref.yaw_rate[0]), ref.j[0],
+                               self._kq, self.gains.max_tilt, mass=mass)
+        self._integrals = self._integrate(integ, t, ref.p[0] - x[0:3], psi)
+        return cmd
+
+    def _integrate(self, integ: SE3Integrals, t: float, e_p: np.ndarray, psi: float) -> SE3Integrals:
+        """The integrals after a period at time t with position error e_p (world) and heading ψ."""
+        if not math.isfinite(t):
+            return integ
+        dt = math.nan if integ.t is None else t - integ.t
+        g = self.gains
+        if not (g.has_integrators and math.isfinite(dt) and dt > 0.0 and np.all(np.isfinite(e_p))):
+            return replace(integ, t=t)
+        world = np.clip(integ.world + g.kiw_xy * e_p[0:2] * dt, -g.kiw_lim, g.kiw_lim)
+        body = np.clip(integ.body + g.kib_xy * _rot2(-psi, e_p[0:2]) * dt, -g.kib_lim, g.kib_lim)
+        lo = max(-g.km_lim, -(1.0 - _MIN_MASS_FRACTION) * self.vehicle.mass)
+        dm = min(max(integ.mass_difference + g.km * float(e_p[2]) * dt, lo), g.km_lim)
+        return SE3Integrals(world, body, dm, t)

@@ -19,7 +19,11 @@ P_GINV = 9  # 16 entries, Γ⁻¹ row-major
 P_GAMMA = 25  # 16 entries, Γ row-major
 P_INV_MASS = 41  # 1/m
 P_INV_J = 42  # 3 entries, 1/Jx, 1/Jy, 1/Jz (kernels multiply: a division costs several multiplications)
-P_SIZE = 45
+P_DRAG = 45  # 2 entries: linear [N s/m] and quadratic [N s²/m²] drag coefficients
+P_FEXT = 47  # 3 entries: external force [N], world frame (the observer's estimate)
+P_TEXT = 50  # 3 entries: external torque [N m], body frame (the observer's estimate)
+P_ETA = 53  # thrust scale η: the collective force is η f (1 = as commanded)
+P_SIZE = 54
 
 _jit = njit(cache=True, fastmath=False, inline="always")
 
@@ -55,29 +59,52 @@ def quat_rate(qw, qx, qy, qz, wx, wy, wz):
 
 
 @_jit
-def derivative(P, x, f, tx, ty, tz):
-    """Eq. 6: ẋ for collective thrust f [N] and body torque τ [N m]."""
+def drag_rate(P, x):
+    """(k₁ + k₂‖v‖)/m [1/s]: the drag deceleration per unit of velocity at state x."""
+    vx, vy, vz = x[7], x[8], x[9]
+    return (P[P_DRAG] + P[P_DRAG + 1] * math.sqrt(vx * vx + vy * vy + vz * vz)) * P[P_INV_MASS]
+
+
+@_jit
+def derivative_held(P, x, f, tx, ty, tz, kd):
+    """`derivative` with the drag rate kd = (k₁ + k₂‖v‖)/m given (held over an RK4 step)."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    vx, vy, vz = x[7], x[8], x[9]
     wx, wy, wz = x[10], x[11], x[12]
     ex, ey, ez = rotate_ez(qw, qx, qy, qz)
-    a = f * P[P_INV_MASS]
+    im = P[P_INV_MASS]
+    a = P[P_ETA] * f * im
     gx, gy, gz = gyroscopic(P, wx, wy, wz)
     dqw, dqx, dqy, dqz = quat_rate(qw, qx, qy, qz, wx, wy, wz)
     return (
-        x[7],
-        x[8],
-        x[9],
+        vx,
+        vy,
+        vz,
         dqw,
         dqx,
         dqy,
         dqz,
-        a * ex,
-        a * ey,
-        a * ez - P[P_G],
-        (tx - gx) * P[P_INV_J],
-        (ty - gy) * P[P_INV_J + 1],
-        (tz - gz) * P[P_INV_J + 2],
+        a * ex - kd * vx + P[P_FEXT] * im,
+        a * ey - kd * vy + P[P_FEXT + 1] * im,
+        a * ez - kd * vz + P[P_FEXT + 2] * im - P[P_G],
+        (tx + P[P_TEXT] - gx) * P[P_INV_J],
+        (ty + P[P_TEXT + 1] - gy) * P[P_INV_J + 1],
+        (tz + P[P_TEXT + 2] - gz) * P[P_INV_J + 2],
     )
+
+
+@_jit
+def derivative(P, x, f, tx, ty, tz):
+    """Eq. 6 with drag and an external wrench: ẋ for collective thrust f [N], body torque τ [N m].
+
+        v̇ = (η f R e_z − (k₁ + k₂‖v‖) v + f_ext) / m − g e_z,    ω̇ = J⁻¹(τ + τ_ext − ω × Jω)
+
+    k₁, k₂ (drag), f_ext (world), τ_ext (body) and η are slots of P; with the defaults of
+    `VehicleParams.as_array()` (η = 1, no wrench) and no drag this is eq. 6 exactly. The drag
+    acts on the velocity over ground: the wind is not known to the model, its force is part of
+    f_ext.
+    """
+    return derivative_held(P, x, f, tx, ty, tz, drag_rate(P, x))
 
 
 @_jit
@@ -92,11 +119,16 @@ def axpy(x, h, k):
 
 @_jit
 def rk4_step(P, x, f, tx, ty, tz, dt):
-    """One classical RK4 step of eq. 6 over dt with (f, τ) held; quaternion renormalised."""
-    k1 = derivative(P, x, f, tx, ty, tz)
-    k2 = derivative(P, axpy(x, 0.5 * dt, k1), f, tx, ty, tz)
-    k3 = derivative(P, axpy(x, 0.5 * dt, k2), f, tx, ty, tz)
-    k4 = derivative(P, axpy(x, dt, k3), f, tx, ty, tz)
+    """One classical RK4 step of eq. 6 over dt with (f, τ) held; quaternion renormalised.
+
+    The drag rate (k₁ + k₂‖v‖)/m is held at its value at the step's start, as the inputs are:
+    one square root per step instead of four (they cost 40 % of a rollout), an error of
+    O(k₂ Δ‖v‖ dt / m) that is nil without quadratic drag and at any steady speed."""
+    kd = drag_rate(P, x)
+    k1 = derivative_held(P, x, f, tx, ty, tz, kd)
+    k2 = derivative_held(P, axpy(x, 0.5 * dt, k1), f, tx, ty, tz, kd)
+    k3 = derivative_held(P, axpy(x, 0.5 * dt, k2), f, tx, ty, tz, kd)
+    k4 = derivative_held(P, axpy(x, dt, k3), f, tx, ty, tz, kd)
     h = dt / 6.0
     qw = x[3] + h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
     qx = x[4] + h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])

@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from ..validation import finite, flag
+from .observer import ObserverParams
 
 QUAT_METRICS = ("approx", "angle")  # eq. 21, eq. 19
 INPUT_COSTS = ("absolute", "hover", "reference")
@@ -48,6 +51,12 @@ class MPPIConfig:
     input_cost: str = "reference"  # ‖u − u_b‖²_R with u_b = 0 ("absolute", eq. 16), hover, or the flat reference input
     tail: str = "reference"  # how the re-sampled nominal is extended past its end: "hold" or the reference input
     seed: int = 0  # noise key
+    # What the model gets wrong and when things happen (mppi/observer.py):
+    disturbance_observer: bool = True  # estimate the external wrench and thrust scale and fly the rollouts with them
+    observer: ObserverParams = field(default_factory=ObserverParams)  # the observer's tuning
+    delay_compensation: bool = True  # plan from the state predicted through the commands still in flight
+    command_delay: float = 0.0  # s, known delay from `step` returning to the command acting on the vehicle
+    estimate_delay: float = 0.0  # s, known age of the state estimate when `step` receives it
 
     def __post_init__(self) -> None:
         for name, lo in (("K", 1), ("N", 1)):
@@ -74,6 +83,12 @@ class MPPIConfig:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: expected one of {', '.join(allowed)}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed = {self.seed!r}: must be an integer >= 0")
+        flag("disturbance_observer", self.disturbance_observer)
+        flag("delay_compensation", self.delay_compensation)
+        if not isinstance(self.observer, ObserverParams):
+            raise ValueError(f"observer = {self.observer!r}: must be an ObserverParams")
+        for name in ("command_delay", "estimate_delay"):
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, hi=0.5, unit="s"))
 
     @classmethod
     def paper(cls) -> "MPPIConfig":

@@ -9,12 +9,13 @@ import numpy as np
 from numba import njit
 
 from ..command import Command, validated
-from ..model.dynamics import feasible_input
+from ..model.dynamics import P_ETA, feasible_input
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
 from .cost import pack_cost
 from .kernels import rollout_costs, weighted_update
 from .noise import NORMALS, iteration_key
+from .observer import CommandHistory, DisturbanceEstimate, DisturbanceObserver, predict_forward
 from ..world.collision import empty_packed
 
 
@@ -23,7 +24,7 @@ class MPPIState:
     """What changes between iterations: the nominal sequence, its time, the last input, the key."""
 
     nominal: np.ndarray  # (N, 4), u_j^nom applied over [t + j dt, t + (j+1) dt)
-    t: float  # s, time of nominal[0]
+    t: float  # s, time of nominal[0] (when the command computed with it acts: step time + command delay)
     u_prev: np.ndarray  # (4,), the input applied last
     iteration: int  # counter of the noise key
 
@@ -31,10 +32,16 @@ class MPPIState:
 class MPPIController:
     """Model Predictive Path Integral control (paper Alg. 1, eqs. 1–5, 16–22).
 
-    Every `step`: re-sample the nominal at the new prediction times t + j·dt by linear
-    interpolation (Sec. IV-B), roll out K perturbed sequences through the rollout model,
-    weight them (eq. 4), update the nominal (eq. 5) and return its first input made
-    feasible (eqs. 13–15) and limited to the vehicle's thrust and rate limits.
+    Every `step` is a short pipeline:
+    1. start state (`mppi/observer.py`): fold the estimate into the disturbance observer, write
+       its wrench and thrust scale into the rollout model, and predict the state through the
+       commands still in flight (the known command and estimate delays);
+    2. re-sample the nominal at the new prediction times t + j·dt by linear interpolation
+       (Sec. IV-B);
+    3. roll out K perturbed sequences through the rollout model and weight them (eq. 4);
+    4. update the nominal (eq. 5) and return its first input made feasible (eqs. 13–15) and
+       limited to the vehicle's thrust and rate limits.
+    `MPPIConfig(disturbance_observer=False, delay_compensation=False)` leaves out stage 1.
     """
 
     name = "mppi"
@@ -68,6 +75,11 @@ class MPPIController:
         self._hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
         self._hover = np.array([v.hover_thrust, 0.0, 0.0, 0.0])
         self._offsets = np.arange(c.N + 1) * c.dt
+        self._P0 = self._P.copy()  # the vehicle without estimates
+        self._observer = (DisturbanceObserver(v, c.observer, c.dt, c.command_delay)
+                          if c.disturbance_observer else None)
+        in_flight = c.command_delay + c.estimate_delay
+        self._history = CommandHistory(self._hover, capacity=int(math.ceil(in_flight / c.control_period)) + 8)
         # Work arrays reused every iteration (no allocation in the loop).
         self._noise = np.zeros((c.K, c.N, 4))
         self._costs = np.zeros(c.K)
@@ -86,8 +98,14 @@ class MPPIController:
 
     # -- public interface -------------------------------------------------------------
     def reset(self, state: np.ndarray | None = None, t: float = 0.0) -> None:
-        """Start again at hover input (Alg. 1 lines 1–2) with the noise key at its seed."""
-        self.state = self._initial_state(float(t))
+        """Start again at hover input (Alg. 1 lines 1–2) with the noise key at its seed, the
+        observer at neutral estimates and no command in flight (the vehicle holds hover)."""
+        self.state = self._initial_state(float(t) + self._lead)
+        self._P[:] = self._P0
+        self._history.reset(self._hover)
+        if self._observer is not None:
+            self._observer.reset(np.asarray(state, dtype=np.float64) if state is not None else self._level(),
+                                 None)
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
         """One control period: Alg. 1 lines 4–19 at time t [s] from the state estimate."""
@@ -95,10 +113,11 @@ class MPPIController:
         if x is None:
             return self._safe_command()
         c = self.config
-        times = t + self._offsets
+        x, t_plan = self._start_state(float(t), x)
+        times = t_plan + self._offsets
         ref = trajectory.sample(times, mass=self.vehicle.mass)
-        ref_u = np.column_stack([ref.thrust, ref.body_rates])[: c.N]
-        nominal = self._resample(self.state, t, ref_u)
+        ref_u = np.column_stack([ref.thrust / self._P[P_ETA], ref.body_rates])[: c.N]
+        nominal = self._resample(self.state, t_plan, ref_u)
         if c.input_cost == "absolute":
             self._base[:] = 0.0
         elif c.input_cost == "hover":
@@ -107,7 +126,7 @@ class MPPIController:
             self._base[:] = ref_u
         key = iteration_key(c.seed, self.state.iteration)
         if self._cuda is not None:
-            self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs)
+            self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs, self._P)
             self.last_ess = self._cuda.update(self._costs, c.lam, self._weights, self._delta)
         else:
             rollout_costs(
@@ -119,8 +138,14 @@ class MPPIController:
         nominal += self._delta
         np.clip(nominal, self._lo, self._hi, out=nominal)
         cmd = self._output(x, nominal[0])
-        self.state = MPPIState(nominal, float(t), nominal[0].copy(), self.state.iteration + 1)
+        self._history.push(float(t), cmd.as_array())
+        self.state = MPPIState(nominal, t_plan, nominal[0].copy(), self.state.iteration + 1)
         return cmd
+
+    @property
+    def disturbance(self) -> DisturbanceEstimate | None:
+        """The observer's present estimate (None with `disturbance_observer=False`)."""
+        return None if self._observer is None else self._observer.estimate
 
     @property
     def costs(self) -> np.ndarray:
@@ -128,6 +153,33 @@ class MPPIController:
         return self._costs.copy()
 
     # -- internals --------------------------------------------------------------------
+    @property
+    def _lead(self) -> float:
+        """How far ahead of the step time the plan starts: the command delay, when compensated."""
+        return self.config.command_delay if self.config.delay_compensation else 0.0
+
+    def _start_state(self, t: float, x: np.ndarray) -> tuple[np.ndarray, float]:
+        """Stage 1: the observer update, then the state and time the plan starts from.
+
+        x describes the vehicle at t − estimate_delay; the command computed now acts at
+        t + command_delay. With delay compensation the rollout model (with the estimated
+        wrench) flies x through the commands that act in between (`predict_forward`)."""
+        c = self.config
+        t_est = t - c.estimate_delay
+        if self._observer is not None:
+            self._observer.update(t_est, x, self._history)
+            self._observer.write(self._P)
+        if not c.delay_compensation or c.command_delay + c.estimate_delay <= 0.0:
+            return x, t + self._lead
+        cmds, durs = self._history.segments(t_est, t + c.command_delay, c.command_delay)
+        return predict_forward(self._P, x, cmds, durs, c.dt), t + c.command_delay
+
+    @staticmethod
+    def _level() -> np.ndarray:
+        x = np.zeros(13)
+        x[3] = 1.0
+        return x
+
     def _initial_state(self, t: float) -> MPPIState:
         nominal = np.tile(self._hover, (self.config.N, 1))
         return MPPIState(nominal, t, self._hover.copy(), 0)
@@ -155,9 +207,10 @@ class MPPIController:
     def _warm_up(self) -> None:
         """Compile (or load from the cache) and run one whole `step` at hover, then reset, so
         that the first real control period is as fast as the rest."""
-        x = np.zeros(13)
-        x[3] = 1.0
-        self.step(0.0, x, _Hover(self.vehicle.hover_thrust))
+        x = self._level()
+        self.reset(x, 0.0)
+        for k in range(2):  # the second step runs the observer's update too
+            self.step(k * self.config.control_period, x, _Hover(self.vehicle.hover_thrust))
         self.reset(x, 0.0)
         self.last_inputs = None
 

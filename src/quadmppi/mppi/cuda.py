@@ -148,12 +148,13 @@ if cuda is not None:
 class CudaRollouts:
     """Device-side rollouts and weighted update for fixed (P, C, S, σ, limits, dt, K, N).
 
-    Allocates everything once: the constants (vehicle P, costs C, scene S, σ, lo, hi) are
-    copied to the device here; the per-iteration inputs (x0, u_prev, nominal, base, ref)
-    travel in one packed host→device copy, the key as a kernel argument.
+    Allocates everything once: the constants (costs C, scene S, σ, lo, hi) are copied to the
+    device here; the per-iteration inputs (the vehicle P with the observer's estimates, x0,
+    u_prev, nominal, base, ref) travel in one packed host→device copy, the key as a kernel
+    argument.
 
         r = CudaRollouts(P, C, S, std, lo, hi, dt, K, N)
-        r.rollouts(x0, nominal, base, u_prev, ref, key, costs)   # costs (K,) on the host
+        r.rollouts(x0, nominal, base, u_prev, ref, key, costs, P)   # costs (K,) on the host
         ess = r.update(costs, lam, weights, delta)                # eq. 4 on the host, eq. 5 on the GPU
         r.noise()                                                 # (K, N, 4) copy, for inspection
 
@@ -167,7 +168,7 @@ class CudaRollouts:
         self.dt = float(dt)
         self.threads_per_block = int(threads_per_block)
         f8 = np.float64
-        self._P = cuda.to_device(np.ascontiguousarray(P, f8))
+        self._P0 = np.ascontiguousarray(P, f8).copy()  # the vehicle when `rollouts` is given no P
         self._C = cuda.to_device(np.ascontiguousarray(C, f8))
         meta, sph, cyl, box, occ, dist = S
         self._S = tuple(cuda.to_device(np.ascontiguousarray(a)) for a in (meta, sph, cyl, box, occ, dist))
@@ -184,16 +185,16 @@ class CudaRollouts:
         n_chunks = -(-K // self._chunk)
         self._partial = cuda.device_array((n_chunks, N, 4), f8)
         self._delta = cuda.device_array((N, 4), f8)
-        # One packed input vector: [x0 (13) | u_prev (4) | nominal (N·4) | base (N·4) | ref ((N+1)·13)].
-        sizes = (13, 4, 4 * N, 4 * N, 13 * (N + 1))
+        # One packed input vector: [P | x0 (13) | u_prev (4) | nominal (N·4) | base (N·4) | ref ((N+1)·13)].
+        sizes = (self._P0.shape[0], 13, 4, 4 * N, 4 * N, 13 * (N + 1))
         ends = np.cumsum(sizes)
         starts = ends - np.asarray(sizes)
-        shapes = ((13,), (4,), (N, 4), (N, 4), (N + 1, 13))
+        shapes = (self._P0.shape, (13,), (4,), (N, 4), (N, 4), (N + 1, 13))
         self._host_in = cuda.pinned_array(int(ends[-1]), f8)
         self._dev_in = cuda.device_array(int(ends[-1]), f8)
         self._host_views = [self._host_in[a:b].reshape(s) for a, b, s in zip(starts, ends, shapes)]
         dev = [self._dev_in[int(a):int(b)].reshape(s) for a, b, s in zip(starts, ends, shapes)]
-        self._d_x0, self._d_uprev, self._d_nominal, self._d_base, self._d_ref = dev
+        self._d_P, self._d_x0, self._d_uprev, self._d_nominal, self._d_base, self._d_ref = dev
         # Launch configurations made once (so is Numba-CUDA's low-occupancy warning, which small K
         # and the (N, 4)-sized sums trigger by design; it is silenced here).
         n = n_chunks * N * 4
@@ -203,11 +204,14 @@ class CudaRollouts:
             self._launch_partial = _partial_sums[-(-n // _SUM_THREADS), _SUM_THREADS]
             self._launch_chunks = _sum_chunks[-(-(N * 4) // _SUM_THREADS), _SUM_THREADS]
 
-    def rollouts(self, x0, nominal, base, u_prev, ref, key, costs: np.ndarray) -> None:
+    def rollouts(self, x0, nominal, base, u_prev, ref, key, costs: np.ndarray, P=None) -> None:
         """Run the K rollouts on the device; write their costs into the host array `costs` (K,).
 
-        Same arguments and meaning as `kernels.rollout_costs` (the noise stays on the device)."""
-        hx0, hup, hnom, hbase, href = self._host_views
+        Same arguments and meaning as `kernels.rollout_costs` (the noise stays on the device);
+        P, the packed vehicle with this iteration's disturbance estimates, defaults to the one
+        given at construction."""
+        hP, hx0, hup, hnom, hbase, href = self._host_views
+        hP[:] = self._P0 if P is None else P
         hx0[:] = x0
         hup[:] = u_prev
         hnom[:] = nominal
@@ -216,7 +220,7 @@ class CudaRollouts:
         self._dev_in.copy_to_device(self._host_in)
         m, sph, cyl, box, occ, dist = self._S
         self._launch_rollouts(
-            self._P, self._C, m, sph, cyl, box, occ, dist, self._Z, self._d_x0, self._d_nominal, self._d_base,
+            self._d_P, self._C, m, sph, cyl, box, occ, dist, self._Z, self._d_x0, self._d_nominal, self._d_base,
             self._d_uprev, self._d_ref, self._std, self._lo, self._hi, self.dt, np.uint64(key),
             self._noise, self._costs,
         )

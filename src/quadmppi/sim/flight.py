@@ -1,9 +1,10 @@
 """The closed loop: a controller at 100 Hz flying the plant at 1 kHz, and its log.
 
 `fly` starts the plant on the reference (state and thrust at t = 0), then every control
-period Δt: estimate x̂ = x + noise, u = controller.step(t, x̂, trajectory) (timed), plant
-advances Δt with u. The log holds, for each period k, t_k = k Δt, the true state x(t_k),
-the reference x_ref(t_k), the command u_k and its compute time.
+period Δt: estimate x̂ (`Plant.measure`: latency, bias, noise), u = controller.step(t, x̂,
+trajectory) (timed), plant advances Δt with u. The log holds, for each period k, t_k = k Δt,
+the true state x(t_k), the reference x_ref(t_k), the command u_k and its compute time, and
+what the plant knows of its disturbances beside what the controller estimated of them.
 """
 from __future__ import annotations
 
@@ -25,14 +26,22 @@ os.umask(_UMASK)
 
 DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
 
-_ARRAYS = ("t", "state", "reference", "command", "compute_time")
+_ARRAYS = ("t", "state", "reference", "command", "compute_time", "plant_force", "thrust_efficiency", "estimate")
 _SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions", "min_clearance",
             "control_period")
 
 
 @dataclass(frozen=True, eq=False)
 class FlightLog:
-    """One closed-loop run. Arrays have one row per logged control period."""
+    """One closed-loop run. Arrays have one row per logged control period.
+
+    Columns: state and reference [px, py, pz, qw, qx, qy, qz, vx, vy, vz, ωx, ωy, ωz] (ENU
+    world, quaternion body→world, rates body FLU); command [F N, ωx, ωy, ωz rad/s];
+    plant_force [fx, fy, fz] N, world: drag on the air-relative velocity + external force
+    during the period; thrust_efficiency: steady thrust / commanded (rotors × battery);
+    estimate [fx, fy, fz N world, η]: the controller's disturbance estimate after `step`
+    (its extra force at the true velocity and its thrust scale; NaN when it has none).
+    """
 
     t: np.ndarray  # (n,) s
     state: np.ndarray  # (n, 13) true plant state at t
@@ -48,15 +57,22 @@ class FlightLog:
     collisions: int  # entries into an obstacle along the 1 kHz path (0 without a scene)
     min_clearance: float = math.inf  # m, least clearance of the vehicle ball along the 1 kHz path
     control_period: float = 0.01  # s
+    plant_force: np.ndarray | None = None  # (n, 3) N, world (NaN when unknown)
+    thrust_efficiency: np.ndarray | None = None  # (n,)
+    estimate: np.ndarray | None = None  # (n, 4): force N world (3), thrust scale
 
     def __post_init__(self) -> None:
+        n = len(np.asarray(self.t))
+        for name, shape in (("plant_force", (n, 3)), ("thrust_efficiency", (n,)), ("estimate", (n, 4))):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.full(shape, np.nan))
         for name in _ARRAYS:
             a = np.array(getattr(self, name), dtype=np.float64)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        n = len(self.t)
         for name, shape in (("state", (n, 13)), ("reference", (n, 13)), ("command", (n, 4)),
-                            ("compute_time", (n,))):
+                            ("compute_time", (n,)), ("plant_force", (n, 3)), ("thrust_efficiency", (n,)),
+                            ("estimate", (n, 4))):
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name}: shape {getattr(self, name).shape}, expected {shape}")
 
@@ -66,7 +82,7 @@ class FlightLog:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, FlightLog):
             return NotImplemented
-        return all(np.array_equal(getattr(self, k), getattr(other, k)) for k in _ARRAYS) and all(
+        return all(np.array_equal(getattr(self, k), getattr(other, k), equal_nan=True) for k in _ARRAYS) and all(
             getattr(self, k) == getattr(other, k) for k in _SCALARS
         )
 
@@ -127,7 +143,7 @@ class FlightLog:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "FlightLog":
         with np.load(Path(path), allow_pickle=False) as z:
-            kw = {k: z[k] for k in _ARRAYS}
+            kw = {k: z[k] for k in _ARRAYS if k in z.files}  # logs of older versions lack the disturbance columns
             kw.update({k: z[k].item() for k in _SCALARS})
         return cls(**kw)
 
@@ -164,7 +180,8 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     checked at every 1 kHz plant step; `collisions` counts entries into an obstacle and
     `min_clearance` is the least clearance along that path.
     The run stops early, marked `diverged`, when the state turns non-finite or the
-    position error exceeds 25 m.
+    position error exceeds 25 m. `seed` seeds the estimate's white noise, the plant's
+    turbulence and the estimator's coloured noise and bias.
     """
     if not (isinstance(loops, (int, float)) and math.isfinite(loops) and loops > 0):
         raise ValueError(f"loops = {loops!r}: must be a finite number > 0")
@@ -181,13 +198,18 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     ref_thrust = np.asarray(ref.thrust, dtype=np.float64).reshape(-1)
 
     state0 = ref_state[0].copy()
-    pl.reset(state0, float(ref_thrust[0]))
+    pl.reset(state0, float(ref_thrust[0]), seed=seed)
     controller.reset(state0.copy(), 0.0)
     rng = np.random.default_rng(seed)
 
     states = np.empty((n, 13))
     commands = np.empty((n, 4))
     compute = np.empty(n)
+    plant_force = np.empty((n, 3))
+    efficiency = np.empty(n)
+    estimate = np.full((n, 4), np.nan)
+    observer = hasattr(controller, "disturbance")  # MPPIController: its observer's estimate
+    mass = getattr(getattr(controller, "vehicle", None), "mass", veh.mass)
     diverged = False
     count = 0
     collides = getattr(scene, "collides", None)
@@ -207,8 +229,15 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             compute[k] = time.perf_counter() - c0
             u = cmd.as_array() if hasattr(cmd, "as_array") else np.asarray(cmd, dtype=np.float64)
             commands[k] = u
+            if observer:
+                d = controller.disturbance
+                if d is not None:
+                    estimate[k, 0:3] = d.force(mass, states[k, 7:10])
+                    estimate[k, 3] = d.thrust_scale
             count = k + 1
             x = pl.step(u, control_period)
+            plant_force[k] = pl.aero_force
+            efficiency[k] = pl.thrust_efficiency
             if path is not None:
                 path.append(pl.path)
             if bar is not None:
@@ -243,4 +272,7 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
         collisions=collisions,
         min_clearance=min_clearance,
         control_period=float(control_period),
+        plant_force=plant_force[:count],
+        thrust_efficiency=efficiency[:count],
+        estimate=estimate[:count],
     )

@@ -1,0 +1,379 @@
+"""Disturbance estimation and delay compensation: the state the MPPI planner starts from.
+
+**What the model gets wrong.** The rollout model (`model.dynamics.derivative`) has slots for
+what a real vehicle adds: an external force f_ext (world), an external torque τ_ext (body),
+a thrust scale η (the collective force is η f) and its drag coefficients. The observer
+estimates them from the state estimates and the commands actually applied, so that the
+rollouts predict the vehicle that flies, not the one on paper.
+
+*Translation* — an extended Kalman filter on s = [v (3), d (3), η, κ]:
+
+    v_{k+1} = v_k + h (η φ_k + d_k − κ v_k − D(v_k)/m − g e_z),     φ_k = F_k R_k e_z / m
+    d, η, κ: random walks;         measured: v̂ = v + noise
+
+with F_k the collective thrust in effect (the command sent `command_delay` earlier, through
+a first-order lag `thrust_lag` for the rotors' spin-up), R_k the estimated attitude and D the
+model's drag. d = f_ext/m is an external acceleration (wind, a tether, what the model's drag
+misses at zero speed), η a thrust scale (a heavier vehicle, weak rotors, a sagging battery:
+η = (m_model/m_true) × (thrust produced / commanded)), κ a drag the model lacks (1/s, so that
+a linear-drag error does not look like a force that changes with every speed change). At a
+hover, η and d_z are not separately observable (both move the same acceleration); the filter
+splits them by its priors until the vehicle manoeuvres.
+
+*Rotation* — per body axis, a Kalman filter on [ω, b]:
+
+    ω_{k+1} = ω_k + h ((ω_d,k − ω_k)/dt + b_k),      b: random walk,   measured ω̂
+
+The rollout model's rate dynamics (eqs. 8–15) make the commanded rate happen within one
+prediction step dt; a torque the rate loop cannot cancel shows as a rate offset, which b
+absorbs. τ_ext = J b is the torque that, added to the rollout model (eq. 6), explains the
+measured rates: the model's torque error, not a physical torque (for a P rate loop of gain
+k_p and a physical torque τ, b → k_p... in steady state the offset δω = J⁻¹τ/k_p gives b = δω/dt).
+
+**Delay compensation.** The estimate that arrives at t describes the vehicle at t − L
+(`estimate_delay`), and the command computed at t acts from t + d (`command_delay`). The
+commands sent in [t − L − d, t) are already on their way: `predict_forward` flies the
+rollout model (the same `feasible_input` and `rk4_step` as the rollouts, with the estimated
+wrench) through them from x̂, and MPPI plans from the predicted x(t + d) on the reference
+from t + d on.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..model.dynamics import P_DRAG, P_ETA, P_FEXT, P_TEXT, feasible_input, rk4_step
+from ..validation import finite, flag
+
+
+@dataclass(frozen=True)
+class ObserverParams:
+    """Tuning of the disturbance observer (module docstring): the filters' noise models and limits."""
+
+    velocity_noise: float = 0.05  # m/s, std of the velocity estimate's noise that the filter assumes
+    accel_noise: float = 0.5  # m/s², std of the unmodelled acceleration per control period
+    force_walk: float = 1.0  # m/s² per √s, how fast the external acceleration d may change
+    thrust_scale_walk: float = 0.05  # 1/√s, how fast η may change
+    drag_walk: float = 0.02  # 1/s per √s, how fast κ may change (0: no drag estimate)
+    thrust_lag: float = 0.03  # s, first-order lag from the commanded to the produced thrust (rotor spin-up)
+    rate_noise: float = 0.05  # rad/s, std of the body-rate estimate's noise
+    angular_accel_noise: float = 5.0  # rad/s², std of the unmodelled angular acceleration per period
+    torque_walk: float = 2.0  # rad/s² per √s, how fast b = J⁻¹τ_ext may change (0: no torque estimate)
+    max_accel: float = 10.0  # m/s², |d| limit per axis
+    thrust_scale_range: tuple[float, float] = (0.5, 1.5)  # limits of η
+    max_drag: float = 2.0  # 1/s, |κ| limit
+    max_angular_accel: float = 50.0  # rad/s², |b| limit per axis
+
+    def __post_init__(self) -> None:
+        for name, unit in (("velocity_noise", "m/s"), ("rate_noise", "rad/s")):
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, strict=True, unit=unit))
+        for name in ("accel_noise", "force_walk", "thrust_scale_walk", "drag_walk", "thrust_lag",
+                     "angular_accel_noise", "torque_walk"):
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0))
+        for name in ("max_accel", "max_drag", "max_angular_accel"):
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, strict=True))
+        lo, hi = (tuple(self.thrust_scale_range) + (None, None))[:2] if isinstance(
+            self.thrust_scale_range, (tuple, list)) else (None, None)
+        if not (isinstance(lo, (int, float)) and isinstance(hi, (int, float)) and 0.0 < lo <= 1.0 <= hi < 10.0
+                and len(self.thrust_scale_range) == 2):
+            raise ValueError(f"thrust_scale_range = {self.thrust_scale_range!r}: must be (lo, hi) with 0 < lo <= 1 <= hi < 10")
+        object.__setattr__(self, "thrust_scale_range", (float(lo), float(hi)))
+
+    def replace(self, **changes) -> "ObserverParams":
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class DisturbanceEstimate:
+    """What the observer believes the model gets wrong (a snapshot)."""
+
+    accel: np.ndarray  # (3,) d [m/s²], world: f_ext = m d
+    thrust_scale: float  # η
+    drag: float  # κ [1/s]: the extra drag force is −m κ v
+    angular_accel: np.ndarray  # (3,) b [rad/s²], body: τ_ext = J b
+
+    def force(self, mass: float, velocity) -> np.ndarray:
+        """The extra force the model adds at `velocity` [m/s], world [N]: m (d − κ v)."""
+        return mass * (self.accel - self.drag * np.asarray(velocity, dtype=np.float64))
+
+
+# ------------------------------------------------------------------ the filters (pure functions)
+
+
+@njit(cache=True)
+def translation_filter_step(s, cov, phi, drag_accel, v_meas, h, gravity, q, r, lim):
+    """One predict (over h) + update (with v_meas) of the translation EKF, in place.
+
+    s (8,) = [v, d, η, κ]; cov (8, 8); phi (3,) = F R e_z / m [m/s²]; drag_accel (3,) the
+    model's own drag D(v)/m at the current estimate; q = (accel_noise, force_walk,
+    thrust_scale_walk, drag_walk); r = velocity noise std; lim = (max |d|, η_lo, η_hi, max |κ|).
+    """
+    v0, v1, v2 = s[0], s[1], s[2]
+    eta, kap = s[6], s[7]
+    # predict: v⁺ = v + h (η φ + d − κ v − D/m − g e_z)
+    s[0] = v0 + h * (eta * phi[0] + s[3] - kap * v0 - drag_accel[0])
+    s[1] = v1 + h * (eta * phi[1] + s[4] - kap * v1 - drag_accel[1])
+    s[2] = v2 + h * (eta * phi[2] + s[5] - kap * v2 - drag_accel[2] - gravity)
+    F = np.eye(8)
+    for i in range(3):
+        F[i, i] = 1.0 - h * kap
+        F[i, 3 + i] = h
+        F[i, 6] = h * phi[i]
+        F[i, 7] = -h * (v0, v1, v2)[i]
+    P = F @ cov @ F.T
+    qa = (q[0] * h) ** 2
+    for i in range(3):
+        P[i, i] += qa
+        P[3 + i, 3 + i] += q[1] * q[1] * h
+    P[6, 6] += q[2] * q[2] * h
+    P[7, 7] += q[3] * q[3] * h
+    # update with v̂: H = [I 0]
+    S = P[0:3, 0:3].copy()
+    for i in range(3):
+        S[i, i] += r * r
+    Si = np.linalg.inv(S)
+    K = np.ascontiguousarray(P[:, 0:3]) @ Si
+    y = np.empty(3)
+    for i in range(3):
+        y[i] = v_meas[i] - s[i]
+    s += K @ y
+    P = P - K @ np.ascontiguousarray(P[0:3, :])
+    cov[:, :] = 0.5 * (P + P.T)
+    for i in range(3, 6):
+        s[i] = min(max(s[i], -lim[0]), lim[0])
+    s[6] = min(max(s[6], lim[1]), lim[2])
+    s[7] = min(max(s[7], -lim[3]), lim[3])
+
+
+@njit(cache=True)
+def rotation_filter_step(s, cov, w_cmd, w_meas, h, dt, q, r, lim):
+    """One predict + update of the three per-axis [ω, b] filters, in place.
+
+    s (2, 3) = rows ω, b; cov (3, 2, 2); w_cmd (3,) the rates commanded over h; dt the rollout
+    model's prediction step; q = (angular_accel_noise, torque_walk); r = rate noise std; lim = max |b|.
+    """
+    a = h / dt
+    for i in range(3):
+        w, b = s[0, i], s[1, i]
+        s[0, i] = w + a * (w_cmd[i] - w) + h * b
+        f00, f01 = 1.0 - a, h
+        p00, p01, p11 = cov[i, 0, 0], cov[i, 0, 1], cov[i, 1, 1]
+        n00 = f00 * f00 * p00 + 2.0 * f00 * f01 * p01 + f01 * f01 * p11 + (q[0] * h) ** 2
+        n01 = f00 * p01 + f01 * p11
+        n11 = p11 + q[1] * q[1] * h
+        sv = n00 + r * r
+        k0, k1 = n00 / sv, n01 / sv
+        e = w_meas[i] - s[0, i]
+        s[0, i] += k0 * e
+        s[1, i] = min(max(s[1, i] + k1 * e, -lim), lim)
+        cov[i, 0, 0] = (1.0 - k0) * n00
+        cov[i, 0, 1] = (1.0 - k0) * n01
+        cov[i, 1, 1] = n11 - k1 * n01
+
+
+@njit(cache=True)
+def predict_forward(P, x0, commands, durations, dt):
+    """The rollout model flown from x0 through `commands` (m, 4), each held for `durations[i]` s.
+
+    Each segment makes the command feasible from the present rates over the prediction step
+    dt (eqs. 8–15, as every rollout step does) and advances one RK4 step of eq. 6 (with the
+    estimated wrench in P) over the segment. Returns the predicted state (13,).
+    """
+    x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7], x0[8], x0[9], x0[10], x0[11], x0[12])
+    for i in range(commands.shape[0]):
+        d = durations[i]
+        if d <= 0.0:
+            continue
+        u = commands[i]
+        fe = feasible_input(P, x[10], x[11], x[12], u[0], u[1], u[2], u[3], dt)
+        x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], d)
+    out = np.empty(13)
+    for i in range(13):
+        out[i] = x[i]
+    return out
+
+
+# ------------------------------------------------------------------ the stage
+
+
+@njit(cache=True)
+def command_segments(times, commands, n, initial, a, b, delay, out_u, out_d):
+    """The commands in effect over [a, b) when each acts `delay` s after it was sent.
+
+    times (cap,), commands (cap, 4): a ring holding the last min(n, cap) commands sent (entry
+    i % cap is the i-th); before the first command `initial` acts (a ring that has forgotten
+    older commands lets its oldest one stand for them). Writes the segments, in time order,
+    into out_u (m, 4) and out_d (m,) [s]; returns m.
+    """
+    eps = 1e-9
+    cap = times.shape[0]
+    kept = min(n, cap)
+    stop = kept  # back index of the command in effect at a (kept: none kept started by a)
+    for back in range(kept):
+        if times[(n - 1 - back) % cap] + delay <= a + eps:
+            stop = back
+            break
+    if stop < kept:
+        current = (n - 1 - stop) % cap
+    elif n > cap:
+        current = (n - kept) % cap
+    else:
+        current = -1
+    for j in range(4):
+        out_u[0, j] = initial[j] if current < 0 else commands[current, j]
+    m = 1
+    seg = a
+    for back in range(stop - 1, -1, -1):  # the later commands, oldest first
+        i = (n - 1 - back) % cap
+        start = times[i] + delay
+        if start <= a + eps or start >= b - eps or m >= out_u.shape[0]:
+            continue
+        out_d[m - 1] = start - seg
+        for j in range(4):
+            out_u[m, j] = commands[i, j]
+        seg = start
+        m += 1
+    out_d[m - 1] = b - seg
+    return m
+
+
+class CommandHistory:
+    """The last commands sent, with their times, to ask which command acts when.
+
+    A command sent at t acts from t + delay until the next one acts; before the first one,
+    the `initial` command acts (what the vehicle held when the controller started).
+    """
+
+    def __init__(self, initial: np.ndarray, capacity: int = 64) -> None:
+        self._t = np.full(capacity, -np.inf)
+        self._u = np.zeros((capacity, 4))
+        self._out_u = np.zeros((capacity + 1, 4))
+        self._out_d = np.zeros(capacity + 1)
+        self.reset(initial)
+
+    def reset(self, initial: np.ndarray) -> None:
+        self._initial = np.array(initial, dtype=np.float64).reshape(4)
+        self._t[:] = -np.inf
+        self._n = 0
+
+    def push(self, t: float, u: np.ndarray) -> None:
+        i = self._n % self._t.shape[0]
+        self._t[i] = t
+        self._u[i] = u
+        self._n += 1
+
+    def segments(self, a: float, b: float, delay: float) -> tuple[np.ndarray, np.ndarray]:
+        """The commands in effect over [a, b): (commands (m, 4), durations (m,)), in time order
+        (views of work arrays, valid until the next call)."""
+        m = command_segments(self._t, self._u, self._n, self._initial, float(a), float(b), float(delay),
+                             self._out_u, self._out_d)
+        return self._out_u[:m], self._out_d[:m]
+
+
+@njit(cache=True)
+def observer_step(s, cov, r, rcov, lag, cmds, durs, x, h, dt, mass, k1, k2, gravity, tau, qt, rv, limt, qr, rr,
+                  limr):
+    """One update of both filters over [t − h, t) with the commands in effect `cmds`/`durs`
+    and the estimate x at t (module docstring). lag (1,): the produced thrust (first-order
+    lag `tau` behind the commands), advanced in place like the filter states."""
+    fl = lag[0]
+    f_mean = 0.0
+    w0 = w1 = w2 = 0.0
+    for i in range(cmds.shape[0]):
+        d = durs[i]
+        u = cmds[i]
+        if tau > 0.0:
+            e = math.exp(-d / tau)
+            f_mean += u[0] * d + (fl - u[0]) * tau * (1.0 - e)
+            fl = u[0] + (fl - u[0]) * e
+        else:
+            f_mean += u[0] * d
+            fl = u[0]
+        w0 += u[1] * d
+        w1 += u[2] * d
+        w2 += u[3] * d
+    lag[0] = fl
+    f_mean /= h
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    c = f_mean / mass
+    phi = np.array([c * 2.0 * (qx * qz + qw * qy), c * 2.0 * (qy * qz - qw * qx),
+                    c * (1.0 - 2.0 * (qx * qx + qy * qy))])
+    kd = (k1 + k2 * math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])) / mass
+    drag = np.array([kd * s[0], kd * s[1], kd * s[2]])
+    translation_filter_step(s, cov, phi, drag, x[7:10], h, gravity, qt, rv, limt)
+    rotation_filter_step(r, rcov, np.array([w0 / h, w1 / h, w2 / h]), x[10:13], h, dt, qr, rr, limr)
+
+
+class DisturbanceObserver:
+    """The two filters of the module docstring, fed with estimates and the commands that acted.
+
+        obs = DisturbanceObserver(vehicle, params, dt, command_delay)
+        obs.reset(x, t_est)                  # at the controller's reset
+        obs.update(t_est, x, history)        # each period: x describes the vehicle at t_est
+        obs.write(P)                         # the estimates into the rollout model's packed vector
+        obs.estimate                         # DisturbanceEstimate
+    """
+
+    def __init__(self, vehicle, params: ObserverParams, dt: float, command_delay: float = 0.0) -> None:
+        self.vehicle = vehicle
+        self.params = params
+        self.dt = float(dt)  # the rollout model's prediction step (its rate dynamics)
+        self.command_delay = float(command_delay)
+        p = params
+        self._q_t = np.array([p.accel_noise, p.force_walk, p.thrust_scale_walk, p.drag_walk])
+        self._q_r = np.array([p.angular_accel_noise, p.torque_walk])
+        self._lim_t = np.array([p.max_accel, p.thrust_scale_range[0], p.thrust_scale_range[1], p.max_drag])
+        self._inertia = np.asarray(vehicle.inertia, dtype=np.float64)
+        self._s = np.zeros(8)
+        self._cov = np.zeros((8, 8))
+        self._r = np.zeros((2, 3))
+        self._rcov = np.zeros((3, 2, 2))
+        self._t: float | None = None
+        self._lag = np.array([vehicle.hover_thrust])  # the produced thrust (after the rotors' lag)
+
+    def reset(self, x: np.ndarray, t: float | None = None) -> None:
+        """Neutral estimates (no wrench, η = 1, no extra drag); velocity and rates from x."""
+        p, v = self.params, self.vehicle
+        self._s[:] = 0.0
+        self._s[0:3] = x[7:10]
+        self._s[6] = 1.0
+        # priors: |d| ~ 0.5 m/s², η ~ 1 ± 0.2, κ ~ ± 0.05 1/s (a drag error of ± 0.06 N s/m). At a
+        # hover only η g + d_z is seen; the wider η prior puts a vertical surprise mostly into η,
+        # which is what a heavier vehicle, weak rotors or a sagging battery are.
+        self._cov[:, :] = np.diag([p.velocity_noise ** 2] * 3 + [0.25] * 3 + [0.04, 0.0025 if p.drag_walk > 0 else 0.0])
+        self._r[:] = 0.0
+        self._r[0] = x[10:13]
+        for i in range(3):
+            self._rcov[i] = np.diag([p.rate_noise ** 2, 1.0 if p.torque_walk > 0 else 0.0])
+        self._t = t
+        self._lag[0] = v.hover_thrust
+
+    def update(self, t: float, x: np.ndarray, history: CommandHistory) -> None:
+        """Fold in the estimate x of the vehicle at time t, given the commands sent (`history`)."""
+        if self._t is None:
+            self.reset(x, t)
+            return
+        if not t > self._t:
+            return
+        p, veh = self.params, self.vehicle
+        cmds, durs = history.segments(self._t, t, self.command_delay)
+        observer_step(self._s, self._cov, self._r, self._rcov, self._lag, cmds, durs, x, t - self._t, self.dt,
+                      veh.mass, veh.drag_linear, veh.drag_quadratic, veh.gravity, p.thrust_lag, self._q_t,
+                      p.velocity_noise, self._lim_t, self._q_r, p.rate_noise, p.max_angular_accel)
+        self._t = t
+
+    def write(self, P: np.ndarray) -> None:
+        """The estimates into the slots of the packed rollout-model vector P (in place)."""
+        m = self.vehicle.mass
+        P[P_FEXT:P_FEXT + 3] = m * self._s[3:6]
+        P[P_ETA] = self._s[6]
+        P[P_DRAG] = max(0.0, self.vehicle.drag_linear + m * self._s[7])
+        P[P_TEXT:P_TEXT + 3] = self._inertia * self._r[1]
+
+    @property
+    def estimate(self) -> DisturbanceEstimate:
+        return DisturbanceEstimate(self._s[3:6].copy(), float(self._s[6]), float(self._s[7]), self._r[1].copy())
