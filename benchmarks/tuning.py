@@ -2,9 +2,10 @@
 
     python benchmarks/tuning.py [--loops 3] [--out benchmarks/tuning.json]
 
-Flies each configuration on the four trajectories (plant of `quadmppi.sim`, seed 0) and
-prints the mean position error per trajectory. Each row changes one thing from the row
-above it; the last row is `MPPIConfig()`.
+Flies each configuration on the four trajectories (the nominal plant of `quadmppi.sim`, seed
+0; the controller's model has the plant's drag, `VehicleParams.paper_sim()`) and prints the mean
+position error per trajectory. Each row changes one thing from the row above it; the last row
+is `MPPIConfig()`. (With no delay configured, delay compensation has nothing to do here.)
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ STEPS = [
     ("+ input cost relative to the reference input", {"input_cost": "reference"}),
     ("+ nominal extended with the reference input", {"tail": "reference"}),
     ("+ prediction step 0.05 s (horizon 0.75 s)", {"dt": 0.05}),
-    ("+ c_p = 3200 (= MPPIConfig())", {"c_p": 3200.0}),
+    ("+ c_p = 3200", {"c_p": 3200.0}),
+    ("+ disturbance observer (= MPPIConfig())", {"disturbance_observer": True, "delay_compensation": True}),
 ]
 
 

@@ -144,3 +144,12 @@ def test_faults_rejects_bad_names(capsys, argv, word):
     assert code == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and word in err and "Traceback" not in err
+
+
+def test_fly_under_a_fault(tmp_path, capsys):
+    js = tmp_path / "r.json"
+    assert main(["fly", "circle", "--fault", "mass+20", "--loops", "1", "--json", str(js), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "fault" in text and "mass+20" in text and "η̂ / η" in text
+    r = json.loads(js.read_text())
+    assert r["fault"] == "mass+20" and r["error_mean_m"] < 0.05  # without the observer: 0.13 m

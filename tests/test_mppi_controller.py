@@ -38,13 +38,24 @@ def test_reset_starts_at_hover(ctrl):
     np.testing.assert_allclose(ctrl.state.nominal, np.tile([VEH.hover_thrust, 0, 0, 0], (ctrl.config.N, 1)))
 
 
-def test_hover_reference_gives_hover_command(ctrl):
+def test_hover_reference_gives_hover_command():
+    """The same hover state given 30 times (no vehicle answers the commands: the observer would
+    read that as a disturbance, so it is off here; the closed loop below has it on)."""
+    ctrl = qm.MPPIController(VEH, qm.MPPIConfig(K=256, disturbance_observer=False))
     traj = qm.reference.WaypointTrajectory([0.0, 10.0], [[0.0, 0.0, 3.0], [0.0, 0.0, 3.0]], name="hover")
     ctrl.reset(_hover_state(), 0.0)
     for i in range(30):
         cmd = ctrl.step(0.01 * i, _hover_state(), traj)
     assert cmd.thrust == pytest.approx(VEH.hover_thrust, rel=0.05)
     assert np.all(np.abs(cmd.body_rates) < 0.2)
+
+
+def test_hover_reference_on_the_plant_holds_hover(ctrl):
+    traj = qm.reference.WaypointTrajectory([0.0, 10.0], [[0.0, 0.0, 3.0], [0.0, 0.0, 3.0]], name="hover")
+    log = qm.sim.fly(ctrl, traj, loops=0.3)
+    assert np.max(log.position_error) < 0.01
+    np.testing.assert_allclose(log.command[-50:, 0], VEH.hover_thrust, rtol=0.05)
+    assert np.all(np.abs(log.command[-50:, 1:]) < 0.2)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])

@@ -122,14 +122,14 @@ def test_observer_writes_its_estimates_into_the_rollout_model():
     out = _observe(PlantParams(external_force=(1.0, 0.0, 0.0), external_torque=(0.0, 0.005, 0.0)), 1.0)
     obs = DisturbanceObserver(VEH, ObserverParams(), dt=0.05)
     obs._s[:] = [0, 0, 0, 0.5, -0.2, 0.1, 0.9, 0.05]
-    obs._r[1] = [1.0, 2.0, 3.0]
+    obs._r[1] = [0.1, 0.2, 0.3]  # rate offsets δ [rad/s]
     P = VEH.as_array()
     obs.write(P)
     np.testing.assert_allclose(P[P_FEXT:P_FEXT + 3], VEH.mass * np.array([0.5, -0.2, 0.1]))
     assert P[P_ETA] == 0.9 and P[P_DRAG] == pytest.approx(VEH.drag_linear + VEH.mass * 0.05)
-    np.testing.assert_allclose(P[P_TEXT:P_TEXT + 3], np.array(VEH.inertia) * [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(P[P_TEXT:P_TEXT + 3], np.array(VEH.inertia) * [0.1, 0.2, 0.3] / 0.05)
     # a torque the rate loop cannot cancel shows as a rate offset: b has its sign
-    assert out[-1][1].angular_accel[1] > 0
+    assert out[-1][1].rate_offset[1] > 0
 
 
 def test_observer_estimates_stay_within_their_limits_on_garbage():
@@ -147,7 +147,7 @@ def test_observer_estimates_stay_within_their_limits_on_garbage():
         obs.update(k * 0.01, x, hist)
         e = obs.estimate
         assert np.all(np.abs(e.accel) <= p.max_accel) and p.thrust_scale_range[0] <= e.thrust_scale <= p.thrust_scale_range[1]
-        assert abs(e.drag) <= p.max_drag and np.all(np.abs(e.angular_accel) <= p.max_angular_accel)
+        assert abs(e.drag) <= p.max_drag and np.all(np.abs(e.rate_offset) <= p.max_rate_offset)
         assert np.all(np.isfinite(obs._cov))
 
 

@@ -6,12 +6,11 @@ import sys
 from pathlib import Path
 
 from .experiments.common import CONTROLLERS
+from .experiments.faults import CONTROLLERS as _FAULT_CONTROLLERS
+from .sim.faults import NAMES as _FAULT_NAMES
 
 CONFIGS = ("default", "paper")
 TRAJECTORIES = ("eight", "slanted_circle", "line", "circle")
-_FAULT_CONTROLLERS = ("mppi", "mppi-plain", "se3", "se3-plain")  # experiments.faults.CONTROLLERS (not imported: startup time)
-_FAULT_NAMES = ("none", "mass+20", "mass-15", "rotors-85", "rotor1-70", "drag", "wind", "dryden-light",
-                "dryden-moderate", "dryden-severe", "gusts", "battery", "battery-comp", "estimator", "delay", "all")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     f.add_argument("--scene", default=None, help="obstacles: a built-in scene name or a scene TOML file")
+    f.add_argument("--fault", default=None, metavar="NAME|FILE",
+                   help="fly a plant the model gets wrong: a preset (" + ", ".join(_FAULT_NAMES) + ") or a fault TOML file")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     o = sub.add_parser("obstacles", help="Sec. IV-D: MPPI through the pillar, pillars and walls scenes")
@@ -208,7 +209,8 @@ def cmd_faults(args) -> int:
           "η̂ / η: MPPI's thrust-scale estimate / truth; |f̂−f| / |f|: its force error / the force the model lacks "
           "(means over the last loop)")
     print(fx.format_table(runs))
-    print(f"wall time {wall:.0f} s")
+    diverged = [f"{r.fault}/{r.trajectory}/{r.controller}" for r in runs if r.diverged]
+    print(f"diverged: {', '.join(diverged) if diverged else 'none'} (of {len(runs)} runs); wall time {wall:.0f} s")
     if args.out is not None:
         from .plots import plot_faults
 
@@ -221,13 +223,25 @@ def cmd_faults(args) -> int:
     return 1 if any(r.diverged for r in runs) else 0
 
 
-def _make_controller(args, scene=None):
+def _make_controller(args, scene=None, plant=None):
+    """The controller of `fly`; MPPI is told the plant's command delay and estimate latency
+    (what a user measures once), as the fault suite does."""
     from .experiments.common import make_controller
 
     ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=args.config, scene=scene)
-    if args.N is not None and args.controller == "mppi":
-        ctrl = type(ctrl)(ctrl.vehicle, ctrl.config.replace(N=args.N), scene=scene)
+    if args.controller == "mppi":
+        changes = {"N": args.N} if args.N is not None else {}
+        if plant is not None:
+            changes.update(command_delay=plant.command_delay, estimate_delay=plant.estimator.latency)
+        if changes:
+            ctrl = type(ctrl)(ctrl.vehicle, ctrl.config.replace(**changes), scene=scene)
     return ctrl
+
+
+def _fault(spec: str):
+    from .sim import faults
+
+    return faults.resolve(spec)
 
 
 def cmd_fly(args) -> int:
@@ -241,8 +255,9 @@ def cmd_fly(args) -> int:
         from .world import load_scene
 
         scene = load_scene(args.scene)
-    ctrl = _make_controller(args, scene)
-    log = fly(ctrl, traj, loops=args.loops, seed=args.seed, scene=scene, progress=not args.no_progress)
+    fault, plant = (None, None) if args.fault is None else _fault(args.fault)
+    ctrl = _make_controller(args, scene, plant)
+    log = fly(ctrl, traj, loops=args.loops, seed=args.seed, scene=scene, plant=plant, progress=not args.no_progress)
     m = log.metrics()
     it = m["iteration_ms"]
     rows = [
@@ -255,6 +270,13 @@ def cmd_fly(args) -> int:
         ("real-time factor", f"{m['realtime_factor']:.1f}×"),
         ("diverged", "yes" if m["diverged"] else "no"),
     ]
+    if fault is not None:
+        rows[1:1] = [("fault", fault)]
+        if ctrl.name == "mppi" and ctrl.disturbance is not None:
+            from .experiments.faults import truth
+
+            eta, _ = truth(log, ctrl.vehicle, plant)
+            rows.append(("thrust scale η̂ / η", f"{log.estimate[-1, 3]:.3f} / {eta[-1]:.3f}"))
     if scene is not None:
         rows[1:1] = [("scene", scene.name)]
         rows += [("collisions", str(m["collisions"])), ("min clearance", f"{m['min_clearance_m']:.3f} m")]
@@ -286,6 +308,7 @@ def cmd_fly(args) -> int:
                 "diverged": m["diverged"],
                 **({"scene": scene.name, "collisions": m["collisions"], "min_clearance_m": m["min_clearance_m"]}
                    if scene is not None else {}),
+                **({"fault": fault} if fault is not None else {}),
             },
         )
     return 1 if m["diverged"] else 0

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import math
+import numbers
 
 
 def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and type(value).__name__ != "bool_"
 
 
 def finite(name: str, value, lo: float = -math.inf, hi: float = math.inf, strict: bool = False,

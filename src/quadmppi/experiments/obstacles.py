@@ -55,6 +55,15 @@ class _Snapshot:
     def reset(self, state, t=0.0):
         self.ctrl.reset(state, t)
 
+    @property
+    def disturbance(self):
+        """The wrapped controller's disturbance estimate (logged by `fly`)."""
+        return self.ctrl.disturbance
+
+    @property
+    def vehicle(self):
+        return self.ctrl.vehicle
+
     def step(self, t, state, trajectory):
         cmd = self.ctrl.step(t, state, trajectory)
         if self.taken is None and float(self.scene.clearance(state[None, :3])[0]) < self.distance:

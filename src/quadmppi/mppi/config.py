@@ -92,8 +92,10 @@ class MPPIConfig:
 
     @classmethod
     def paper(cls) -> "MPPIConfig":
-        """Table II exactly, with the paper's cost forms (eq. 16 absolute input cost, hold tail)."""
-        return cls(dt=0.1, lam=1e-4, c_p=400.0, input_cost="absolute", tail="hold")
+        """Table II exactly, with the paper's cost forms (eq. 16 absolute input cost, hold tail) and,
+        as in the paper, no disturbance observer nor delay compensation."""
+        return cls(dt=0.1, lam=1e-4, c_p=400.0, input_cost="absolute", tail="hold", disturbance_observer=False,
+                   delay_compensation=False)
 
     def replace(self, **changes) -> "MPPIConfig":
         return dataclasses.replace(self, **changes)

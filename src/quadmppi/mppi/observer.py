@@ -61,20 +61,22 @@ class ObserverParams:
     drag_walk: float = 0.02  # 1/s per √s, how fast κ may change (0: no drag estimate)
     thrust_lag: float = 0.03  # s, first-order lag from the commanded to the produced thrust (rotor spin-up)
     rate_noise: float = 0.05  # rad/s, std of the body-rate estimate's noise
-    angular_accel_noise: float = 5.0  # rad/s², std of the unmodelled angular acceleration per period
-    torque_walk: float = 2.0  # rad/s² per √s, how fast b = J⁻¹τ_ext may change (0: no torque estimate)
+    rate_time_constant: float = 0.03  # s, the rate loop's response as a first-order lag (PX4 tune: 90 % in ~65 ms)
+    rate_process_noise: float = 0.05  # rad/s, std of the unmodelled rate change per control period
+    rate_offset_walk: float = 0.1  # rad/s per √s, how fast the rate offset δ may change (0: no torque estimate)
     max_accel: float = 10.0  # m/s², |d| limit per axis
     thrust_scale_range: tuple[float, float] = (0.5, 1.5)  # limits of η
     max_drag: float = 2.0  # 1/s, |κ| limit
-    max_angular_accel: float = 50.0  # rad/s², |b| limit per axis
+    max_rate_offset: float = 2.0  # rad/s, |δ| limit per axis
+    rate_gate: float = 0.5  # rad/s, δ learns only while |ω_c + δ − ω| is below this (not in saturated transients)
 
     def __post_init__(self) -> None:
         for name, unit in (("velocity_noise", "m/s"), ("rate_noise", "rad/s")):
             object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, strict=True, unit=unit))
         for name in ("accel_noise", "force_walk", "thrust_scale_walk", "drag_walk", "thrust_lag",
-                     "angular_accel_noise", "torque_walk"):
+                     "rate_process_noise", "rate_offset_walk"):
             object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0))
-        for name in ("max_accel", "max_drag", "max_angular_accel"):
+        for name in ("max_accel", "max_drag", "max_rate_offset", "rate_time_constant", "rate_gate"):
             object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, strict=True))
         lo, hi = (tuple(self.thrust_scale_range) + (None, None))[:2] if isinstance(
             self.thrust_scale_range, (tuple, list)) else (None, None)
@@ -94,7 +96,7 @@ class DisturbanceEstimate:
     accel: np.ndarray  # (3,) d [m/s²], world: f_ext = m d
     thrust_scale: float  # η
     drag: float  # κ [1/s]: the extra drag force is −m κ v
-    angular_accel: np.ndarray  # (3,) b [rad/s²], body: τ_ext = J b
+    rate_offset: np.ndarray  # (3,) δ [rad/s], body: the rate the vehicle turns at beyond the commanded one
 
     def force(self, mass: float, velocity) -> np.ndarray:
         """The extra force the model adds at `velocity` [m/s], world [N]: m (d − κ v)."""
@@ -150,24 +152,31 @@ def translation_filter_step(s, cov, phi, drag_accel, v_meas, h, gravity, q, r, l
 
 
 @njit(cache=True)
-def rotation_filter_step(s, cov, w_cmd, w_meas, h, dt, q, r, lim):
-    """One predict + update of the three per-axis [ω, b] filters, in place.
+def rotation_filter_step(s, cov, w_cmd, w_meas, h, tau, q, r, lim, gate):
+    """One predict (over h) + update (with w_meas) of the three per-axis [ω, δ] filters, in place.
 
-    s (2, 3) = rows ω, b; cov (3, 2, 2); w_cmd (3,) the rates commanded over h; dt the rollout
-    model's prediction step; q = (angular_accel_noise, torque_walk); r = rate noise std; lim = max |b|.
+    ω⁺ = ω_c + δ + (ω − ω_c − δ) e^{−h/τ}: the rate loop as a first-order lag of time constant τ
+    towards the commanded rate ω_c plus an offset δ (a random walk). s (2, 3) = rows ω, δ;
+    cov (3, 2, 2); w_cmd (3,) the mean commanded rates over h; q = (process noise on ω per
+    step [rad/s], random walk of δ [rad/s/√s]); r = rate noise std; lim = max |δ|. δ learns only
+    while the measured rate is within `gate` [rad/s] of the commanded one: a first-order lag
+    describes the rate loop near its setpoint, not in a saturated transient, and an offset
+    learnt there would be the transient's.
     """
-    a = h / dt
+    a = 1.0 - math.exp(-h / tau)
     for i in range(3):
-        w, b = s[0, i], s[1, i]
-        s[0, i] = w + a * (w_cmd[i] - w) + h * b
-        f00, f01 = 1.0 - a, h
+        w, d = s[0, i], s[1, i]
+        s[0, i] = w + a * (w_cmd[i] + d - w)
+        f00, f01 = 1.0 - a, a
         p00, p01, p11 = cov[i, 0, 0], cov[i, 0, 1], cov[i, 1, 1]
-        n00 = f00 * f00 * p00 + 2.0 * f00 * f01 * p01 + f01 * f01 * p11 + (q[0] * h) ** 2
+        n00 = f00 * f00 * p00 + 2.0 * f00 * f01 * p01 + f01 * f01 * p11 + q[0] * q[0]
         n01 = f00 * p01 + f01 * p11
         n11 = p11 + q[1] * q[1] * h
         sv = n00 + r * r
         k0, k1 = n00 / sv, n01 / sv
         e = w_meas[i] - s[0, i]
+        if abs(w_cmd[i] + d - w_meas[i]) > gate:
+            k1 = 0.0
         s[0, i] += k0 * e
         s[1, i] = min(max(s[1, i] + k1 * e, -lim), lim)
         cov[i, 0, 0] = (1.0 - k0) * n00
@@ -275,11 +284,14 @@ class CommandHistory:
 
 
 @njit(cache=True)
-def observer_step(s, cov, r, rcov, lag, cmds, durs, x, h, dt, mass, k1, k2, gravity, tau, qt, rv, limt, qr, rr,
-                  limr):
+def observer_step(s, cov, r, rcov, lag, ez, cmds, durs, x, h, tau_r, mass, k1, k2, gravity, tau, qt, rv, limt, qr,
+                  rr, limr, gate):
     """One update of both filters over [t − h, t) with the commands in effect `cmds`/`durs`
     and the estimate x at t (module docstring). lag (1,): the produced thrust (first-order
-    lag `tau` behind the commands), advanced in place like the filter states."""
+    lag `tau` behind the commands); ez (3,): the body z axis at t − h. Both advanced in place
+    like the filter states. The thrust acts along the mean of the body z axes at t − h and t:
+    the attitude turns by up to ω h ≈ 0.08 rad in a period of an agile flight, and the axis at
+    one end alone would show a thrust of 20 N as a sideways force of 0.8 N."""
     fl = lag[0]
     f_mean = 0.0
     w0 = w1 = w2 = 0.0
@@ -299,13 +311,16 @@ def observer_step(s, cov, r, rcov, lag, cmds, durs, x, h, dt, mass, k1, k2, grav
     lag[0] = fl
     f_mean /= h
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    c = f_mean / mass
-    phi = np.array([c * 2.0 * (qx * qz + qw * qy), c * 2.0 * (qy * qz - qw * qx),
-                    c * (1.0 - 2.0 * (qx * qx + qy * qy))])
+    e0 = 2.0 * (qx * qz + qw * qy)
+    e1 = 2.0 * (qy * qz - qw * qx)
+    e2 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    c = 0.5 * f_mean / mass
+    phi = np.array([c * (e0 + ez[0]), c * (e1 + ez[1]), c * (e2 + ez[2])])
+    ez[0], ez[1], ez[2] = e0, e1, e2
     kd = (k1 + k2 * math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])) / mass
     drag = np.array([kd * s[0], kd * s[1], kd * s[2]])
     translation_filter_step(s, cov, phi, drag, x[7:10], h, gravity, qt, rv, limt)
-    rotation_filter_step(r, rcov, np.array([w0 / h, w1 / h, w2 / h]), x[10:13], h, dt, qr, rr, limr)
+    rotation_filter_step(r, rcov, np.array([w0 / h, w1 / h, w2 / h]), x[10:13], h, tau_r, qr, rr, limr, gate)
 
 
 class DisturbanceObserver:
@@ -325,7 +340,7 @@ class DisturbanceObserver:
         self.command_delay = float(command_delay)
         p = params
         self._q_t = np.array([p.accel_noise, p.force_walk, p.thrust_scale_walk, p.drag_walk])
-        self._q_r = np.array([p.angular_accel_noise, p.torque_walk])
+        self._q_r = np.array([p.rate_process_noise, p.rate_offset_walk])
         self._lim_t = np.array([p.max_accel, p.thrust_scale_range[0], p.thrust_scale_range[1], p.max_drag])
         self._inertia = np.asarray(vehicle.inertia, dtype=np.float64)
         self._s = np.zeros(8)
@@ -334,6 +349,7 @@ class DisturbanceObserver:
         self._rcov = np.zeros((3, 2, 2))
         self._t: float | None = None
         self._lag = np.array([vehicle.hover_thrust])  # the produced thrust (after the rotors' lag)
+        self._ez = np.array([0.0, 0.0, 1.0])  # the body z axis of the last estimate
 
     def reset(self, x: np.ndarray, t: float | None = None) -> None:
         """Neutral estimates (no wrench, η = 1, no extra drag); velocity and rates from x."""
@@ -348,9 +364,12 @@ class DisturbanceObserver:
         self._r[:] = 0.0
         self._r[0] = x[10:13]
         for i in range(3):
-            self._rcov[i] = np.diag([p.rate_noise ** 2, 1.0 if p.torque_walk > 0 else 0.0])
+            self._rcov[i] = np.diag([p.rate_noise ** 2, 0.04 if p.rate_offset_walk > 0 else 0.0])  # δ ~ ± 0.2 rad/s
         self._t = t
         self._lag[0] = v.hover_thrust
+        q = x[3:7]
+        self._ez[:] = (2.0 * (q[1] * q[3] + q[0] * q[2]), 2.0 * (q[2] * q[3] - q[0] * q[1]),
+                       1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]))
 
     def update(self, t: float, x: np.ndarray, history: CommandHistory) -> None:
         """Fold in the estimate x of the vehicle at time t, given the commands sent (`history`)."""
@@ -361,9 +380,10 @@ class DisturbanceObserver:
             return
         p, veh = self.params, self.vehicle
         cmds, durs = history.segments(self._t, t, self.command_delay)
-        observer_step(self._s, self._cov, self._r, self._rcov, self._lag, cmds, durs, x, t - self._t, self.dt,
-                      veh.mass, veh.drag_linear, veh.drag_quadratic, veh.gravity, p.thrust_lag, self._q_t,
-                      p.velocity_noise, self._lim_t, self._q_r, p.rate_noise, p.max_angular_accel)
+        observer_step(self._s, self._cov, self._r, self._rcov, self._lag, self._ez, cmds, durs, x, t - self._t,
+                      p.rate_time_constant, veh.mass, veh.drag_linear, veh.drag_quadratic, veh.gravity, p.thrust_lag,
+                      self._q_t, p.velocity_noise, self._lim_t, self._q_r, p.rate_noise, p.max_rate_offset,
+                      p.rate_gate)
         self._t = t
 
     def write(self, P: np.ndarray) -> None:
@@ -372,7 +392,9 @@ class DisturbanceObserver:
         P[P_FEXT:P_FEXT + 3] = m * self._s[3:6]
         P[P_ETA] = self._s[6]
         P[P_DRAG] = max(0.0, self.vehicle.drag_linear + m * self._s[7])
-        P[P_TEXT:P_TEXT + 3] = self._inertia * self._r[1]
+        # eq. 6 with τ_ext = J δ/dt turns δ more than commanded over one prediction step dt, as
+        # the offset δ does on the vehicle (eqs. 8–15 reach the commanded rate within dt)
+        P[P_TEXT:P_TEXT + 3] = self._inertia * self._r[1] / self.dt
 
     @property
     def estimate(self) -> DisturbanceEstimate:

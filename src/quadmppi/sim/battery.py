@@ -68,6 +68,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..validation import finite
+
 # ---------------------------------------------------------------------------- constants
 
 # Typical LiPo open-circuit cell voltage [V] against state of charge (piecewise linear).
@@ -106,18 +108,6 @@ BS_SIZE = 3
 # ---------------------------------------------------------------------------- parameters
 
 
-def _number(name: str, value, lo: float = 0.0, strict: bool = False, hi: float | None = None,
-            what: str = "") -> float:
-    ok = (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-          and math.isfinite(value))
-    ok = ok and (value > lo if strict else value >= lo) and (hi is None or value <= hi)
-    if not ok:
-        rel = ">" if strict else ">="
-        rng = f" and <= {hi:g}" if hi is not None else ""
-        raise ValueError(f"{name} = {value!r}: must be a finite number {rel} {lo:g}{rng}{what}")
-    return float(value)
-
-
 @dataclass(frozen=True)
 class Battery:
     """A LiPo pack (Thevenin model, one RC pair); the model is in the module docstring.
@@ -143,19 +133,19 @@ class Battery:
         if not (isinstance(c, (int, np.integer)) and not isinstance(c, (bool, np.bool_)) and c >= 1):
             raise ValueError(f"cells = {c!r}: must be an integer >= 1 (cells in series)")
         object.__setattr__(self, "cells", int(c))
-        _number("capacity", self.capacity, 0.0, strict=True, what=" Ah")
-        _number("state_of_charge", self.state_of_charge, 0.0, strict=True, hi=1.0, what=" (initial SoC in (0, 1])")
-        _number("r0", self.r0, 0.0, what=" Ω per cell")
-        _number("r1", self.r1, 0.0, what=" Ω per cell")
-        _number("tau1", self.tau1, 0.0, strict=True, what=" s (set r1 = 0 to disable the RC pair)")
-        _number("rotor_power", self.rotor_power, 0.0, what=" W/N^1.5")
-        _number("base_power", self.base_power, 0.0, what=" W")
+        finite("capacity", self.capacity, lo=0.0, strict=True, unit="Ah")
+        finite("state_of_charge", self.state_of_charge, lo=0.0, strict=True, hi=1.0, unit="(initial SoC in (0, 1])")
+        finite("r0", self.r0, lo=0.0, unit="Ω per cell")
+        finite("r1", self.r1, lo=0.0, unit="Ω per cell")
+        finite("tau1", self.tau1, lo=0.0, strict=True, unit="s (set r1 = 0 to disable the RC pair)")
+        finite("rotor_power", self.rotor_power, lo=0.0, unit="W/N^1.5")
+        finite("base_power", self.base_power, lo=0.0, unit="W")
         if not isinstance(self.compensation, (bool, np.bool_)):
             raise ValueError(f"compensation = {self.compensation!r}: must be a bool (PX4 MC_BAT_SCALE_EN)")
         object.__setattr__(self, "compensation", bool(self.compensation))
-        _number("compensation_time_constant", self.compensation_time_constant, 0.0, what=" s (0 = unfiltered)")
-        _number("v_charged", self.v_charged, 0.0, strict=True, what=" V per cell")
-        _number("compensation_resistance", self.compensation_resistance, 0.0, what=" Ω per cell")
+        finite("compensation_time_constant", self.compensation_time_constant, lo=0.0, unit="s (0 = unfiltered)")
+        finite("v_charged", self.v_charged, lo=0.0, strict=True, unit="V per cell")
+        finite("compensation_resistance", self.compensation_resistance, lo=0.0, unit="Ω per cell")
         for name in ("capacity", "state_of_charge", "r0", "r1", "tau1", "rotor_power", "base_power",
                      "compensation_time_constant", "v_charged", "compensation_resistance"):
             object.__setattr__(self, name, float(getattr(self, name)))
@@ -319,8 +309,8 @@ def discharge(battery: Battery, thrusts, duration: float, dt: float = 0.001,
     """
     if not isinstance(battery, Battery):
         raise ValueError(f"battery = {battery!r}: must be a Battery")
-    dt = _number("dt", dt, 0.0, strict=True, what=" s")
-    duration = _number("duration", duration, 0.0, strict=True, what=" s")
+    dt = finite("dt", dt, lo=0.0, strict=True, unit="s")
+    duration = finite("duration", duration, lo=0.0, strict=True, unit="s")
     n = int(round(duration / dt))
     if n < 1:
         raise ValueError(f"duration = {duration!r}: must be at least one step dt = {dt} s")

@@ -63,6 +63,7 @@ import numpy as np
 from numba import njit, uint64
 
 from ..mppi.noise import mix64
+from ..validation import finite, vector
 
 # ---------------------------------------------------------------------------- constants
 
@@ -215,31 +216,6 @@ def gust_velocity(G, t):
 # ---------------------------------------------------------------------------- Python side
 
 
-def _is_number(value) -> bool:
-    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-            and math.isfinite(value))
-
-
-def _number(name: str, value, lo: float = 0.0, strict: bool = False, unit: str = "") -> float:
-    if not (_is_number(value) and (value > lo if strict else value >= lo)):
-        rel = ">" if strict else ">="
-        raise ValueError(f"{name} = {value!r}: must be a finite number {rel} {lo:g}{unit}")
-    return float(value)
-
-
-def _triple(name: str, value) -> tuple[float, float, float]:
-    try:
-        vals = tuple(value)
-    except TypeError:
-        vals = ()
-    if len(vals) != 3:
-        raise ValueError(f"{name} = {value!r}: must be 3 numbers (x, y, z)")
-    for i, v in enumerate(vals):
-        if not _is_number(v):
-            raise ValueError(f"{name}[{i}] = {v!r}: must be a finite number")
-    return tuple(float(v) for v in vals)  # type: ignore[return-value]
-
-
 @njit(cache=True)
 def _turbulence_key(seed):
     return mix64(mix64(seed ^ _TURB_SALT) + _GOLDEN)
@@ -267,7 +243,7 @@ def wind_axes(mean_wind) -> np.ndarray:
     u: the horizontal direction of the mean wind (world x when its horizontal speed is below
     0.1 m/s); w = +z (up); v = w × u, so (u, v, w) is right-handed and world = R @ (u, v, w).
     """
-    wx, wy, _ = _triple("mean_wind", mean_wind)
+    wx, wy, _ = vector("mean_wind", mean_wind, 3)
     sp = math.hypot(wx, wy)
     ux, uy = (wx / sp, wy / sp) if sp >= 0.1 else (1.0, 0.0)
     return np.array([[ux, -uy, 0.0],
@@ -288,11 +264,11 @@ class Dryden:
         if not isinstance(self.intensity, str) or self.intensity not in INTENSITIES:
             raise ValueError(f"intensity = {self.intensity!r}: expected one of {', '.join(INTENSITIES)}")
         if self.w20 is not None:
-            object.__setattr__(self, "w20", _number("w20", self.w20, 0.0, unit=" m/s"))
+            object.__setattr__(self, "w20", finite("w20", self.w20, lo=0.0, unit="m/s"))
         if self.altitude is not None:
-            object.__setattr__(self, "altitude", _number("altitude", self.altitude, 0.0, unit=" m"))
+            object.__setattr__(self, "altitude", finite("altitude", self.altitude, lo=0.0, unit="m"))
         object.__setattr__(self, "min_airspeed",
-                           _number("min_airspeed", self.min_airspeed, 0.0, strict=True, unit=" m/s"))
+                           finite("min_airspeed", self.min_airspeed, lo=0.0, strict=True, unit="m/s"))
 
     @staticmethod
     def _per_step(name: str, value, n: int) -> np.ndarray:
@@ -315,7 +291,7 @@ class Dryden:
             return self.altitude
         if h is None:
             raise ValueError("h = None: a height is needed when altitude is None")
-        return _number("h", h, 0.0, unit=" m")
+        return finite("h", h, lo=0.0, unit="m")
 
     def scales(self, h: float | None = None) -> tuple[float, float, float, float, float, float]:
         """(σ_u, σ_v, σ_w, L_u, L_v, L_w) [m/s, m] at h (or at `altitude` when fixed)."""
@@ -330,7 +306,7 @@ class Dryden:
         """
         if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
             raise ValueError(f"n = {n!r}: must be an integer >= 0")
-        dt = _number("dt", dt, 0.0, strict=True, unit=" s")
+        dt = finite("dt", dt, lo=0.0, strict=True, unit="s")
         va = self._per_step("airspeed", airspeed, n)
         va = np.ascontiguousarray(np.maximum(va, self.min_airspeed))
         if self.altitude is not None:
@@ -356,10 +332,10 @@ class Gust:
     hold: float = 0.0  # s, time at full amplitude between rise and fall
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "start", _number("start", self.start, 0.0, unit=" s"))
-        object.__setattr__(self, "length", _number("length", self.length, 0.0, strict=True, unit=" s"))
-        object.__setattr__(self, "amplitude", _triple("amplitude", self.amplitude))
-        object.__setattr__(self, "hold", _number("hold", self.hold, 0.0, unit=" s"))
+        object.__setattr__(self, "start", finite("start", self.start, lo=0.0, unit="s"))
+        object.__setattr__(self, "length", finite("length", self.length, lo=0.0, strict=True, unit="s"))
+        object.__setattr__(self, "amplitude", vector("amplitude", self.amplitude, 3, unit="m/s"))
+        object.__setattr__(self, "hold", finite("hold", self.hold, lo=0.0, unit="s"))
 
     @property
     def duration(self) -> float:
