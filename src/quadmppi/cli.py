@@ -5,7 +5,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .experiments.common import CONTROLLERS
+from .experiments.common import CONTROLLERS, TABLE3_CONTROLLERS
 from .experiments.faults import CONTROLLERS as _FAULT_CONTROLLERS
 from .sim.faults import NAMES as _FAULT_NAMES
 
@@ -45,7 +45,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     f = sub.add_parser("fly", help="fly one controller along a trajectory on the simulated plant")
     f.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
-    f.add_argument("--controller", default="mppi", choices=CONTROLLERS, help="controller (default mppi)")
+    f.add_argument("--controller", default="mppi", choices=CONTROLLERS,
+                   help="controller (default mppi; se3 has MRS's integrators, se3-plain not)")
     f.add_argument("--config", default="default", choices=CONFIGS, help="MPPI configuration: tuned default (with --scene: the obstacle one, K = 8192 and a 1.5 s horizon) or Table II")
     f.add_argument("--loops", type=_positive_int, default=3, help="loops of the trajectory (default 3)")
     f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
@@ -90,7 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("table3", help="Table III: MPPI, MPC and SE(3) on the four trajectories")
     t.add_argument("--loops", type=_positive_int, default=20, help="loops per run (default 20, as the paper)")
-    t.add_argument("--controllers", type=_names(CONTROLLERS), default=list(CONTROLLERS), help="comma-separated (default mppi,mpc,se3)")
+    t.add_argument("--controllers", type=_names(CONTROLLERS), default=list(TABLE3_CONTROLLERS),
+                   help="comma-separated, of " + ",".join(CONTROLLERS) + " (default mppi,mpc,se3; se3 has MRS's integrators, "
+                        "se3-plain is the SE(3) law without them)")
     t.add_argument("--trajectories", type=_names(TRAJECTORIES), default=list(TRAJECTORIES), help="comma-separated (default all four)")
     t.add_argument("--seed", type=_nonneg_int, default=0)
     t.add_argument("--out", type=Path, default=None, help="directory for table3.csv and the Fig. 6 plots")
@@ -195,7 +198,6 @@ def cmd_table3(args) -> int:
 
 
 def cmd_faults(args) -> int:
-    import sys
     import time
 
     from .experiments import faults as fx
@@ -203,7 +205,7 @@ def cmd_faults(args) -> int:
 
     t0 = time.perf_counter()
     runs = fx.run_faults(args.faults, args.trajectories, args.controllers, loops=args.loops, seed=args.seed,
-                         progress=not args.no_progress and sys.stderr.isatty())
+                         progress=not args.no_progress)
     wall = time.perf_counter() - t0
     print(f"Tracking under faults, {args.loops} loops each, seed {args.seed}: error mean (max) [m]; "
           "η̂ / η: MPPI's thrust-scale estimate / truth; |f̂−f| / |f|: its force error / the force the model lacks "

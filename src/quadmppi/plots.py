@@ -145,7 +145,7 @@ def plot_faults(runs, path: str | os.PathLike, bound: float | None = 0.10) -> No
     trajs = list(dict.fromkeys(r.trajectory for r in runs))
     ctrls = list(dict.fromkeys(r.controller for r in runs))
     by = {(r.fault, r.trajectory, r.controller): r for r in runs}
-    fig, axes = plt.subplots(len(trajs), 1, figsize=(max(8.0, 0.55 * len(faults) * len(ctrls)), 2.6 * len(trajs)),
+    fig, axes = plt.subplots(len(trajs), 1, figsize=(min(16.0, max(8.0, 0.25 * len(faults) * len(ctrls))), 2.4 * len(trajs)),
                              sharex=True, squeeze=False)
     width = 0.8 / max(1, len(ctrls))
     x = np.arange(len(faults))

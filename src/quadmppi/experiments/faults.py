@@ -44,7 +44,7 @@ class FaultRun:
 def make_controller(name: str, plant, seed: int = 0, vehicle=None):
     """The controller `name` (CONTROLLERS) for a flight on `plant` (module docstring)."""
     import quadmppi as qm
-    from ..baselines.se3 import SE3Gains
+    from . import common
 
     veh = vehicle or qm.VehicleParams.paper_sim()
     if name == "mppi":
@@ -52,10 +52,8 @@ def make_controller(name: str, plant, seed: int = 0, vehicle=None):
         return qm.MPPIController(veh, cfg)
     if name == "mppi-plain":
         return qm.MPPIController(veh, qm.MPPIConfig(seed=seed, disturbance_observer=False, delay_compensation=False))
-    if name == "se3":
-        return qm.SE3Controller(veh)
-    if name == "se3-plain":
-        return qm.SE3Controller(veh, SE3Gains.plain())
+    if name in ("se3", "se3-plain"):
+        return common.make_controller(name, vehicle=veh)
     raise ValueError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
 
 
@@ -108,24 +106,11 @@ def run_faults(faults=None, trajectories=None, controllers=DEFAULT_CONTROLLERS, 
     for c in controllers:
         if c not in CONTROLLERS:
             raise ValueError(f"controller = {c!r}: expected one of {', '.join(CONTROLLERS)}")
-    cells = [(f, p, t, c) for f, p in specs for t in names for c in controllers]
-    bar = None
-    if progress:
-        from tqdm import tqdm
+    from .common import run_each
 
-        bar = tqdm(total=len(cells), unit="run", desc="faults")
-    runs = []
-    try:
-        for f, p, t, c in cells:
-            if bar is not None:
-                bar.set_postfix_str(f"{f} {t} {c}")
-            runs.append(fly_fault(f, p, t, c, loops=loops, seed=seed)[0])
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    return runs
+    cells = [(f, p, t, c) for f, p in specs for t in names for c in controllers]
+    return run_each(cells, lambda cell: fly_fault(*cell, loops=loops, seed=seed)[0], progress, desc="faults",
+                    label=lambda cell: f"{cell[0]} {cell[2]} {cell[3]}")
 
 
 def format_table(runs: list[FaultRun]) -> str:

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 from ..io import atomic_path
-from .common import CONTROLLERS, make_controller
+from .common import TABLE3_CONTROLLERS, make_controller
 
 
 # Table III (simulation): error mean, std [m]; ‖v‖max [m/s], ‖a‖max [m/s²].
@@ -18,7 +18,7 @@ PAPER = {
 }
 
 
-def run_table3(loops: int = 20, controllers=CONTROLLERS, trajectories=None, progress: bool = True, seed: int = 0):
+def run_table3(loops: int = 20, controllers=TABLE3_CONTROLLERS, trajectories=None, progress: bool = True, seed: int = 0):
     """Fly every controller on every trajectory; returns (rows, logs).
 
     rows: [{"trajectory", "v_max", "a_max", "results": {ctrl: {"mean", "std", "max", "diverged"}}}]

@@ -85,26 +85,11 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarra
 
 def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True):
     """`time_iteration` for every (K, N); a tqdm bar over the grid when `progress`."""
+    from .common import run_each
+
     grid = [(K, N) for N in Ns for K in Ks]
-    bar = None
-    if progress:
-        import sys
-
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(grid), file=sys.stderr, unit="config", desc=f"timing ({backend})")
-    out = []
-    try:
-        for K, N in grid:
-            if bar is not None:
-                bar.set_postfix_str(f"K={K} N={N}")
-            out.append(time_iteration(K, N, iterations=iterations, backend=backend))
-            if bar is not None:
-                bar.update(1)
-    finally:
-        if bar is not None:
-            bar.close()
-    return out
+    return run_each(grid, lambda kn: time_iteration(kn[0], kn[1], iterations=iterations, backend=backend),
+                    progress, desc=f"timing ({backend})", unit="config", label=lambda kn: f"K={kn[0]} N={kn[1]}")
 
 
 def plot_sweep(results, path, device: str = "", budget_ms: float = 10.0) -> None:

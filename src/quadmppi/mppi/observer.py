@@ -12,23 +12,23 @@ rollouts predict the vehicle that flies, not the one on paper.
     d, η, κ: random walks;         measured: v̂ = v + noise
 
 with F_k the collective thrust in effect (the command sent `command_delay` earlier, through
-a first-order lag `thrust_lag` for the rotors' spin-up), R_k the estimated attitude and D the
-model's drag. d = f_ext/m is an external acceleration (wind, a tether, what the model's drag
+a first-order lag `thrust_lag` for the rotors' spin-up), R_k e_z the mean body z axis over the
+period and D the model's drag. d = f_ext/m is an external acceleration (wind, a tether, what the model's drag
 misses at zero speed), η a thrust scale (a heavier vehicle, weak rotors, a sagging battery:
 η = (m_model/m_true) × (thrust produced / commanded)), κ a drag the model lacks (1/s, so that
 a linear-drag error does not look like a force that changes with every speed change). At a
 hover, η and d_z are not separately observable (both move the same acceleration); the filter
 splits them by its priors until the vehicle manoeuvres.
 
-*Rotation* — per body axis, a Kalman filter on [ω, b]:
+*Rotation* — per body axis, a Kalman filter on [ω, δ]:
 
-    ω_{k+1} = ω_k + h ((ω_d,k − ω_k)/dt + b_k),      b: random walk,   measured ω̂
+    ω_{k+1} = ω_c + δ + (ω_k − ω_c − δ) e^{−h/τ_r},      δ: random walk,   measured ω̂
 
-The rollout model's rate dynamics (eqs. 8–15) make the commanded rate happen within one
-prediction step dt; a torque the rate loop cannot cancel shows as a rate offset, which b
-absorbs. τ_ext = J b is the torque that, added to the rollout model (eq. 6), explains the
-measured rates: the model's torque error, not a physical torque (for a P rate loop of gain
-k_p and a physical torque τ, b → k_p... in steady state the offset δω = J⁻¹τ/k_p gives b = δω/dt).
+the rate loop as a first-order lag τ_r towards the commanded rate ω_c plus an offset δ: a
+torque the rate loop cannot cancel (a weak rotor) leaves the rates δ off what was commanded.
+The rollout model (eqs. 8–15) makes the commanded rate happen within one prediction step dt,
+so τ_ext = J δ/dt in eq. 6 turns it by δ more than commanded, as the vehicle does: the
+model's torque error, not a physical torque. δ learns only near the setpoint (`rate_gate`).
 
 **Delay compensation.** The estimate that arrives at t describes the vehicle at t − L
 (`estimate_delay`), and the command computed at t acts from t + d (`command_delay`). The
