@@ -20,6 +20,7 @@ FLOPS = {
     "noise scale + clip (4 channels)": 20,
     "feasible_input (eqs. 8-15)": 101,
     "rk4_step: 4 derivatives (eq. 6)": 240,
+    "rk4_step: drag, external wrench, thrust scale (4 derivatives: 13 each; the drag rate once: 9)": 61,
     "rk4_step: 3 stage sums + combination + renormalisation": 183,
     "tracking cost (eqs. 18, 21)": 41,
     "input cost (eq. 16)": 31,

@@ -37,8 +37,9 @@ class FlightLog:
 
     Columns: state and reference [px, py, pz, qw, qx, qy, qz, vx, vy, vz, ωx, ωy, ωz] (ENU
     world, quaternion body→world, rates body FLU); command [F N, ωx, ωy, ωz rad/s];
-    plant_force [fx, fy, fz] N, world: drag on the air-relative velocity + external force
-    during the period; thrust_efficiency: steady thrust / commanded (rotors × battery);
+    plant_force [fx, fy, fz] N, world: drag on the air-relative velocity + external force in
+    the period's last plant step; thrust_efficiency: steady thrust / commanded (rotors ×
+    battery) in that step;
     estimate [fx, fy, fz N world, η]: the controller's disturbance estimate after `step`
     (its extra force at the true velocity and its thrust scale; NaN when it has none).
     """
