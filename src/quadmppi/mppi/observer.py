@@ -47,7 +47,7 @@ import numpy as np
 from numba import njit
 
 from ..model.dynamics import P_DRAG, P_ETA, P_FEXT, P_TEXT, feasible_input, rk4_step
-from ..validation import finite, flag
+from ..validation import finite
 
 
 @dataclass(frozen=True)
