@@ -67,8 +67,8 @@ def equivalence(K: int = 1024, N: int = 15, steps: int = 20) -> dict:
         x0, nominal, base, u_prev, ref = _inputs(ctrl, cfg, pos, vel, seed=i)
         key = iteration_key(3, 7)
         noise, costs = np.zeros((K, N, 4)), np.zeros(K)
-        rollout_costs(ctrl._P, ctrl._C, ctrl._S, NORMALS, x0, nominal, base, u_prev, ref, ctrl._std, ctrl._lo, ctrl._hi,
-                      cfg.dt, key, noise, costs)
+        rollout_costs(ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, nominal[None], ctrl._bounds, base, u_prev,
+                      ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, key, noise, costs, ctrl._maha)
         w, delta = np.zeros(K), np.zeros((N, 4))
         ess = weighted_update(costs, noise, cfg.lam, w, delta)
         gcosts = np.zeros(K)

@@ -46,11 +46,20 @@ def main(inp: str, out: str) -> int:
     for name, c in _cases(data):
         K, N = c["noise_shape"][0], c["noise_shape"][1]
         S = tuple(c[f"S{i}"] for i in range(6))
-        r = qcuda.CudaRollouts(c["P"], c["C"], S, c["std"], c["lo"], c["hi"], float(c["dt"]), int(K), int(N))
-        costs = np.zeros(K)
-        r.rollouts(c["x0"], c["nominal"], c["base"], c["u_prev"], c["ref"], np.uint64(c["key"]), costs)
+        F = (c["F0"], c["F1"], c["F2"])
+        r = qcuda.CudaRollouts(c["P"], c["C"], S, c["std"], c["lo"], c["hi"], float(c["dt"]), int(K), int(N), F=F,
+                               bounds=c["bounds"], moving=c["Q"].shape[1])
+        costs, maha = np.zeros(K), np.zeros((K, c["means"].shape[0]))
+        r.rollouts(c["x0"], c["nominal"], c["base"], c["u_prev"], c["ref"], np.uint64(c["key"]), costs,
+                   means=c["means"], Q=c["Q"], maha=maha)
+        shift = np.zeros(K)
+        if maha.shape[1] > 1:
+            from quadmppi.mppi.guides import mixture_shift
+
+            mixture_shift(maha, np.diff(c["bounds"]) / K, shift)
         weights, delta = np.zeros(K), np.zeros((N, 4))
-        ess = r.update(costs, float(c["lam"]), weights, delta)
+        ess = r.update(costs, float(c["lam"]), weights, delta, shift)
+        res[f"{name}/maha"] = maha
         res[f"{name}/costs"] = costs
         res[f"{name}/noise"] = r.noise()
         res[f"{name}/weights"] = weights

@@ -26,7 +26,8 @@ import pytest
 import quadmppi as qm
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.controller import MPPIController
-from quadmppi.mppi.kernels import rollout_costs, weighted_update
+from quadmppi.mppi.guides import mixture_shift
+from quadmppi.mppi.kernels import rollout_costs, softmin_weights, weighted_sum
 from quadmppi.mppi.noise import NORMALS, iteration_key
 
 HELPER = Path(__file__).with_name("cuda_sim_check.py")
@@ -43,8 +44,9 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def _case(scene_name, K, N, pos, vel, seed):
-    """Inputs of one kernel call, built from a controller's own packed arrays."""
-    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA)
+    """Inputs of one kernel call, built from a controller's own packed arrays (with a scene: its
+    distance field, and two guide blocks of 4 rollouts around perturbed copies of the nominal)."""
+    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, guide_rollouts=4, global_guide=False)
     scene = qm.scenes.get(scene_name) if scene_name else None
     ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
     rng = np.random.default_rng(seed)
@@ -57,33 +59,43 @@ def _case(scene_name, K, N, pos, vel, seed):
     base = ctrl._hover + rng.normal(0, 0.1, (N, 4))
     ref = np.tile(x0, (N + 1, 1))
     ref[:, 0:3] += np.arange(N + 1)[:, None] * cfg.dt * np.asarray(vel)
+    G1 = ctrl._bounds.shape[0] - 1
+    means = np.clip(nominal[None] + rng.normal(0, 0.5, (G1, N, 4)) * (np.arange(G1) > 0)[:, None, None],
+                    ctrl._lo, ctrl._hi)
     c = dict(P=ctrl._P, C=ctrl._C, x0=x0, nominal=nominal, base=base, u_prev=ctrl._hover.copy(), ref=ref,
              std=ctrl._std, lo=ctrl._lo, hi=ctrl._hi, dt=np.array(cfg.dt), key=np.array(iteration_key(3, 7)),
-             lam=np.array(cfg.lam), noise_shape=np.array([K, N, 4]))
+             lam=np.array(cfg.lam), noise_shape=np.array([K, N, 4]), means=means, bounds=ctrl._bounds)
     for i, a in enumerate(ctrl._S):
         c[f"S{i}"] = a
+    for i, a in enumerate(ctrl._F):
+        c[f"F{i}"] = a
+    c["Q"] = ctrl._Q
     # The CPU kernels, compiled, in this process.
-    noise, costs = np.zeros((K, N, 4)), np.zeros(K)
-    rollout_costs(ctrl._P, ctrl._C, ctrl._S, NORMALS, x0, nominal, base, c["u_prev"], ref, ctrl._std, ctrl._lo, ctrl._hi,
-                  cfg.dt, iteration_key(3, 7), noise, costs)
+    noise, costs, maha = np.zeros((K, N, 4)), np.zeros(K), np.zeros((K, G1))
+    rollout_costs(ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, means, ctrl._bounds, base, c["u_prev"],
+                  ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, iteration_key(3, 7), noise, costs, maha)
+    shift = np.zeros(K)
+    if G1 > 1:
+        mixture_shift(maha, np.diff(ctrl._bounds) / K, shift)
     weights, delta = np.zeros(K), np.zeros((N, 4))
-    ess = weighted_update(costs, noise, cfg.lam, weights, delta)
-    return c, dict(costs=costs, noise=noise, weights=weights, delta=delta, ess=ess)
+    ess = softmin_weights(costs, shift, cfg.lam, weights)
+    weighted_sum(weights, noise, delta)
+    return c, dict(costs=costs, noise=noise, weights=weights, delta=delta, ess=ess, maha=maha)
 
 
 # name: (scene, K, N, position, velocity); the obstacle cases are placed so that some rollouts collide.
 CASES = {
     "case_free": (None, 32, 5, (0.0, 0.0, 2.0), (3.0, 1.0, 0.0)),
     "case_pillar": ("pillar", 32, 5, (-1.6, 1.13, 3.0), (6.0, 0.0, 0.0)),  # cylinder
-    "case_walls": ("line_walls", 16, 4, (-2.3, 2.0, 6.38), (6.0, 0.0, 0.0)),  # boxes: skims a wall's top
-    "case_voxels": ("voxel_demo", 16, 4, (1.3, 0.0, 4.18), (6.0, 0.0, 0.0)),  # occupancy grid: over the block
+    "case_walls": ("line_walls", 16, 4, (-2.3, 2.0, 6.41), (6.0, 0.0, 0.0)),  # boxes: skims a wall's top
+    "case_voxels": ("voxel_demo", 16, 4, (4.5, 0.0, 4.21), (6.0, 0.0, 0.0)),  # occupancy grid: over the block
 }
-CTRL = dict(scene="pillar", trajectory="pillar_line", t0=2.35, y=1.15, steps=3, K=32, N=5)
+CTRL = dict(scene="pillar", trajectory="pillar_line", t0=2.35, y=1.15, steps=3, K=32, N=5, guide_rollouts=4)
 
 
 def _controller_case():
     """A few `step`s of a CPU controller beside the pillar, from states near the reference."""
-    cfg = MPPIConfig(K=CTRL["K"], N=CTRL["N"], sigma=SIGMA)
+    cfg = MPPIConfig(K=CTRL["K"], N=CTRL["N"], sigma=SIGMA, guide_rollouts=CTRL["guide_rollouts"], global_guide=False)
     traj = qm.trajectories.get(CTRL["trajectory"])
     times = CTRL["t0"] + 0.01 * np.arange(CTRL["steps"])
     states = traj.sample(times, mass=qm.VehicleParams.paper_sim().mass).state.copy()
@@ -98,7 +110,8 @@ def _controller_case():
         nominals.append(ctrl.state.nominal.copy())
     inp = {"ctrl/times": times, "ctrl/states": states, "ctrl/scene": np.array(CTRL["scene"]),
            "ctrl/trajectory": np.array(CTRL["trajectory"]), "ctrl/cfg/K": np.array(CTRL["K"]),
-           "ctrl/cfg/N": np.array(CTRL["N"]), "ctrl/cfg/sigma": np.array(SIGMA)}
+           "ctrl/cfg/N": np.array(CTRL["N"]), "ctrl/cfg/sigma": np.array(SIGMA),
+           "ctrl/cfg/guide_rollouts": np.array(CTRL["guide_rollouts"]), "ctrl/cfg/global_guide": np.array(False)}
     return inp, dict(commands=np.array(cmds), costs=np.array(costs), nominals=np.array(nominals))
 
 
@@ -132,11 +145,15 @@ def test_cuda_kernel_equals_cpu_kernel(simulated, name):
     cpu, sim = simulated
     c = cpu[name]
     np.testing.assert_allclose(sim[f"{name}/costs"], c["costs"], rtol=RTOL, atol=0)
+    np.testing.assert_allclose(sim[f"{name}/maha"], c["maha"], rtol=RTOL, atol=1e-12)
     np.testing.assert_allclose(sim[f"{name}/noise"], c["noise"], rtol=RTOL, atol=1e-15)
-    np.testing.assert_allclose(sim[f"{name}/weights"], c["weights"], rtol=RTOL, atol=1e-300)
+    # ω ∝ exp(−S/λ): a relative error ε of the costs is one of ε·S/λ in the weights
+    finite = c["costs"][c["costs"] < 1e300]
+    w_rtol = RTOL * (1.0 + float(finite.max()) / MPPIConfig().lam)
+    np.testing.assert_allclose(sim[f"{name}/weights"], c["weights"], rtol=w_rtol, atol=1e-300)
     # eq. 5 sums in another (fixed) order on the device: equal up to rounding.
-    np.testing.assert_allclose(sim[f"{name}/delta"], c["delta"], rtol=1e-12, atol=1e-14)
-    assert float(sim[f"{name}/ess"]) == pytest.approx(c["ess"], rel=RTOL)
+    np.testing.assert_allclose(sim[f"{name}/delta"], c["delta"], rtol=w_rtol, atol=1e-14)
+    assert float(sim[f"{name}/ess"]) == pytest.approx(c["ess"], rel=w_rtol)
     if name != "case_free":  # the obstacle cases do exercise the collision term both ways
         scene = CASES[name][0]
         collided = c["costs"] >= MPPIConfig().c_obs
@@ -185,11 +202,21 @@ from quadmppi.mppi import cuda as qcuda
 from quadmppi.world.collision import empty_packed
 import quadmppi as qm
 
-N, K = 15, 64
-S = qm.scenes.get("voxel_demo").packed()  # every obstacle type's arrays, with a grid
+from quadmppi.model.dynamics import P_SIZE
+from quadmppi.mppi.cost import C_SIZE
+from quadmppi.mppi.noise import NORMALS
+from quadmppi.world.field import DistanceField
+from quadmppi.world.moving import QCOLS
+
+N, K, G1 = 15, 64, 4
+scene = qm.scenes.get("voxel_demo")
+S = scene.packed()  # every obstacle type's arrays, with a grid
+F = DistanceField.from_scene(scene).packed
 f8 = lambda *s: typeof(np.zeros(s))
-sig = (f8(41), f8(14), *(typeof(np.ascontiguousarray(a).copy()) for a in S), f8(13), f8(N, 4), f8(N, 4), f8(4),
-       f8(N + 1, 13), f8(4), f8(4), f8(4), typeof(0.05), typeof(np.uint64(1)), f8(K, N, 4), f8(K))
+arr = lambda a: typeof(np.ascontiguousarray(a).copy())
+sig = (f8(P_SIZE), f8(C_SIZE), *(arr(a) for a in S), *(arr(a) for a in F), f8(N, 2, QCOLS), arr(NORMALS), f8(13),
+       f8(G1, N, 4), typeof(np.zeros(G1 + 1, np.int64)), f8(N, 4), f8(4), f8(N + 1, 13), f8(4), f8(4), f8(4),
+       typeof(0.05), typeof(np.uint64(1)), f8(K, N, 4), f8(K), f8(K, G1))
 ptx, _ = cuda.compile_ptx(qcuda.rollout_kernel.py_func, sig, cc=(9, 0))
 n1 = len(ptx)
 ptx2, _ = cuda.compile_ptx(qcuda._partial_sums.py_func, (f8(K), f8(K, N, 4), typeof(8), f8(8, N, 4)), cc=(9, 0))

@@ -125,6 +125,8 @@ def test_fast_math_kernel_matches_the_exact_kernel():
     from quadmppi.mppi.kernels import rollout_costs
     from quadmppi.mppi.noise import NORMALS
     from quadmppi.world.collision import empty_packed
+    from quadmppi.world.field import DistanceField, empty_field
+    from quadmppi.world.moving import empty_chords
 
     exact = numba.njit(rollout_costs.py_func)
     veh, cfg = qm.VehicleParams.paper_sim(), MPPIConfig().replace(K=128)
@@ -134,20 +136,29 @@ def test_fast_math_kernel_matches_the_exact_kernel():
     nominal = np.column_stack([ref.thrust, ref.body_rates])[: cfg.N]
     lo = np.array([veh.thrust_min, -10, -10, -2.0])
     hi = np.array([veh.thrust_max, 10, 10, 2.0])
+    # two components (a guide block around a shifted sequence), a post at the path's side that
+    # some rollouts hit and the rest pass within the graded cost's margin: every term
+    wall = qm.Scene(boxes=(qm.world.Box(centre=(6.0, 0.38, 3.0), half_extents=(0.05, 0.2, 5.0)),))
+    S, F, Q = wall.packed(), DistanceField.from_scene(wall).packed, empty_chords()
+    means = np.stack([nominal, nominal + np.array([0.5, 0.1, -0.1, 0.0])])
+    bounds = np.array([0, 96, cfg.K])
     out = []
     for f in (rollout_costs, exact):
-        noise, costs = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K)
-        f(veh.as_array(), pack_cost(cfg), empty_packed(0.25), NORMALS, x0, nominal, nominal, nominal[0], ref.state,
-          np.sqrt(cfg.sigma), lo, hi, cfg.dt, iteration_key(1, 2), noise, costs)
-        out.append((noise, costs))
+        noise, costs, maha = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K), np.zeros((cfg.K, 2))
+        f(veh.as_array(), pack_cost(cfg), S, F, Q, NORMALS, x0, means, bounds, nominal, nominal[0], ref.state,
+          np.sqrt(cfg.sigma), lo, hi, cfg.dt, iteration_key(1, 2), noise, costs, maha)
+        out.append((noise, costs, maha))
+    assert (out[0][1] >= cfg.c_obs).any() and (out[0][1] < cfg.c_obs).any()
+    np.testing.assert_allclose(out[0][2], out[1][2], rtol=1e-12)
     np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12)
     np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12, atol=1e-14)
     # Non-finite rollouts get no weight, and all of them non-finite still give finite weights.
     noise, costs = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K)
     bad = x0.copy()
     bad[7] = 1e308
-    rollout_costs(veh.as_array(), pack_cost(cfg), empty_packed(0.25), NORMALS, bad, nominal, nominal, nominal[0],
-                  ref.state, np.sqrt(cfg.sigma), lo, hi, cfg.dt, iteration_key(1, 2), noise, costs)
+    rollout_costs(veh.as_array(), pack_cost(cfg), empty_packed(0.25), empty_field(), empty_chords(), NORMALS, bad,
+                  nominal[None], np.array([0, cfg.K]), nominal, nominal[0], ref.state, np.sqrt(cfg.sigma), lo, hi,
+                  cfg.dt, iteration_key(1, 2), noise, costs, np.zeros((cfg.K, 1)))
     assert not np.any(costs < 1e300)
     w, delta = np.zeros(cfg.K), np.zeros((cfg.N, 4))
     weighted_update(costs, noise, 100.0, w, delta)

@@ -10,31 +10,38 @@ from quadmppi.mppi.cost import pack_cost
 from quadmppi.mppi.kernels import rollout_costs
 from quadmppi.mppi.noise import NORMALS, iteration_key
 from quadmppi.world.collision import empty_packed
+from quadmppi.world.field import DistanceField, empty_field, field_segment_batch
+from quadmppi.world.moving import empty_chords
 
 VEH = qm.VehicleParams.paper_sim()
 
 
-def _costs(scene_packed, x0, nominal, K=16, N=10, dt=0.1):
-    cfg = qm.MPPIConfig().replace(K=K, N=N, dt=dt)
+def _costs(scene, x0, nominal, K=16, N=10, dt=0.1, check="exact"):
+    """Costs of K unperturbed rollouts of `nominal` from x0 through `scene` (None: no obstacles),
+    with the rollouts' obstacle queries on the exact primitives or the distance field."""
+    cfg = qm.MPPIConfig().replace(K=K, N=N, dt=dt, collision_check=check, c_clear=0.0, guides=())
     ref = np.tile(x0, (N + 1, 1))
     ref[:, 0:3] += np.arange(N + 1)[:, None] * dt * x0[7:10]  # the reference flies on at the drone's speed
-    noise, costs = np.zeros((K, N, 4)), np.zeros(K)
+    noise, costs, maha = np.zeros((K, N, 4)), np.zeros(K), np.zeros((K, 1))
     lo = np.array([VEH.thrust_min, -10, -10, -2.0])
     hi = np.array([VEH.thrust_max, 10, 10, 2.0])
-    rollout_costs(VEH.as_array(), pack_cost(cfg), scene_packed, NORMALS, x0, nominal, np.zeros((N, 4)), nominal[0], ref,
-                  np.zeros(4), lo, hi, dt, iteration_key(0, 0), noise, costs)
+    S = scene.packed() if scene is not None else empty_packed(0.1)
+    F = DistanceField.from_scene(scene).packed if scene is not None and check == "field" else empty_field(0.1)
+    rollout_costs(VEH.as_array(), pack_cost(cfg), S, F, empty_chords(), NORMALS, x0, nominal[None], np.array([0, K]),
+                  np.zeros((N, 4)), nominal[0], ref, np.zeros(4), lo, hi, dt, iteration_key(0, 0), noise, costs, maha)
     return costs, cfg.c_obs
 
 
-def test_rollout_through_an_obstacle_costs_at_least_c_obs():
+@pytest.mark.parametrize("check", ["exact", "field"])
+def test_rollout_through_an_obstacle_costs_at_least_c_obs(check):
     # A drone at 12 m/s along x, a 0.1 m thin wall 3 m ahead: every rollout (no noise) flies
     # through it between two prediction states 1.2 m apart, neither of them in the wall.
     wall = qm.Scene(boxes=(qm.world.Box(centre=(3.0, 0.0, 3.0), half_extents=(0.05, 5.0, 5.0)),), vehicle_radius=0.1)
     x0 = np.zeros(13)
     x0[[2, 3, 7]] = 3.0, 1.0, 12.0
     nominal = np.tile([VEH.hover_thrust, 0, 0, 0], (10, 1))
-    free, c_obs = _costs(empty_packed(0.1), x0, nominal)
-    hit, _ = _costs(wall.packed(), x0, nominal)
+    free, c_obs = _costs(None, x0, nominal, check=check)
+    hit, _ = _costs(wall, x0, nominal, check=check)
     # No prediction state lies in the wall …
     xs = 12.0 * 0.1 * np.arange(11)
     assert not wall.collides(np.column_stack([xs, np.zeros(11), np.full(11, 3.0)])).any()
@@ -59,13 +66,22 @@ def test_mppi_passes_the_pillar_without_collision(pillar_run):
     assert log.state[0, 0] < -9 and log.state[:, 0].max() > 9
     assert np.all(scene.clearance(log.state[:, :3]) > 0)
     # The picture's rollouts: some collide (cost ≥ c_obs), some don't.
-    t, paths, costs = snap
+    t, paths, costs, guides, guide_path = snap
+    # the guide rollouts and the global guide's repaired reference are in the picture's data
+    assert [n for n, _ in guides] == ['se3', 'global', 'brake'] and guide_path.shape[1] == 3
     assert paths.shape[1:] == (qm.experiments.obstacles.obstacle_config().N + 1, 3)
     assert (costs >= 1e6).any() and (costs < 1e6).any()
-    margin = qm.experiments.obstacles.obstacle_config().obstacle_margin
-    seen = scene.replace(vehicle_radius=scene.vehicle_radius + margin)  # what the rollouts check against
-    hits = seen.segment_collides(paths[:, :-1].reshape(-1, 3), paths[:, 1:].reshape(-1, 3))
-    assert hits.reshape(len(costs), -1).any(axis=1).tolist() == (costs >= 1e6).tolist()
+    cfg = qm.experiments.obstacles.obstacle_config()
+    seen = scene.replace(vehicle_radius=scene.vehicle_radius + cfg.obstacle_margin)  # what the rollouts check against
+    field = DistanceField.from_scene(seen, resolution=cfg.field_resolution)
+    a, b = paths[:, :-1].reshape(-1, 3), paths[:, 1:].reshape(-1, 3)
+    found = np.empty(len(a))
+    field_segment_batch(field.packed, a, b, 0.0, found)
+    hits = ~(found > 0.0)
+    assert hits.reshape(len(costs), -1).any(axis=1).tolist() == (costs >= cfg.c_obs).tolist()
+    # a motion the exact primitives find colliding is never cleared by more than the field's error
+    exact = seen.segment_collides(a, b)
+    assert not np.any(exact & (found > field.error))
 
 
 def test_a_controller_blind_to_obstacles_collides(pillar_run):

@@ -281,7 +281,8 @@ def test_grid_from_points():
 def lipschitz_ok(scene: Scene, rng, lo, hi, n=3000) -> None:
     p = rng.uniform(lo, hi, (n, 3))
     q = np.concatenate([p[: n // 2] + rng.normal(scale=0.2, size=(n // 2, 3)), rng.uniform(lo, hi, (n - n // 2, 3))])
-    cp, cq = scene.clearance(p), scene.clearance(q)
+    t = 0.7 if scene.has_moving else None  # in p at a fixed time
+    cp, cq = scene.clearance(p, t), scene.clearance(q, t)
     assert np.isfinite(cp).all() and np.isfinite(cq).all()
     assert np.all(np.abs(cp - cq) <= np.linalg.norm(p - q, axis=1) * (1 + 1e-9) + 1e-12)
 
@@ -384,6 +385,7 @@ def test_scalar_functions_compile_inside_a_kernel(name, rng):
     pts = rng.uniform(lo - 1, hi + 1, (300, 3))
     hit, clr, seg = np.empty(300, np.bool_), np.empty(300), np.empty(300, np.bool_)
     _kernel(s.packed(), pts, hit, clr, seg)
+    s = s.static()  # packed() holds the static obstacles (the moving ones: test_moving.py)
     assert np.array_equal(hit, s.collides(pts))
     assert np.array_equal(clr, s.clearance(pts))
     assert np.array_equal(seg, s.segment_collides(pts, pts + [1.0, 0.0, 0.0]))
@@ -443,8 +445,9 @@ def path_of(s: Scene) -> np.ndarray:
 def test_builtin_scene_blocks_its_path_but_not_the_start(name):
     s = scenes.get(name)
     path = path_of(s)
-    assert s.collides(path).any()
-    assert s.clearance(path[0]) > 0.5
+    t = np.linspace(0, trajectories.get(s.trajectory).period, len(path)) if s.has_moving else None
+    assert s.collides(path, t).any()
+    assert s.clearance(path[0], None if t is None else 0.0) > 0.5
 
 
 def test_pillar_geometry():

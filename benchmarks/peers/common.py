@@ -158,7 +158,15 @@ def quadmppi_nominal_cost(veh, cfg, x0, nominal, base, u_prev, ref) -> float:
         "P": veh.as_array(), "C": pack_cost(cfg), "S": empty_packed(0.25), "x0": x0, "nominal": nominal,
         "base": base, "u_prev": u_prev, "ref": ref, "std": np.sqrt(prob.sigma), "lo": prob.u_min,
         "hi": prob.u_max, "dt": cfg.dt, "key": iteration_key(0, 0), "noise": noise, "costs": costs,
+        "means": nominal[None], "bounds": np.array([0, 1]), "maha": np.zeros((1, 1)),
     }
+    try:  # the distance field and the moving obstacles, where the kernel takes them
+        from quadmppi.world.field import empty_field
+        from quadmppi.world.moving import empty_chords
+
+        known["F"], known["Q"] = empty_field(), empty_chords()
+    except ImportError:
+        pass
     try:  # the noise table of the table-based generator, where the kernel takes one
         from quadmppi.mppi.noise import NORMALS
 

@@ -59,9 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="fly a plant the model gets wrong: a preset (" + ", ".join(_FAULT_NAMES) + ") or a fault TOML file")
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    o = sub.add_parser("obstacles", help="Sec. IV-D: MPPI through the pillar, pillars and walls scenes")
+    o = sub.add_parser("obstacles", help="Sec. IV-D and beyond: MPPI through every built-in obstacle scene")
     o.add_argument("--loops", type=_positive_int, default=30, help="loops per scene (default 30; the pillar: 2)")
-    o.add_argument("--scene", nargs="+", default=None, help="built-in names or TOML files (default the three paper scenes)")
+    o.add_argument("--scene", nargs="+", default=None, help="built-in names or TOML files (default every built-in scene)")
     o.add_argument("--seed", type=_nonneg_int, default=0)
     o.add_argument("--out", type=Path, default=None, help="directory for the pictures")
     o.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
@@ -128,21 +128,20 @@ def cmd_obstacles(args) -> int:
             args.out.mkdir(parents=True, exist_ok=True)
             ob.write_figures(sc, log, snap, cfg.c_obs, args.out)
     head = (f"{'scene':24s} {'trajectory':15s} {'loops':>5s} {'collisions':>10s} {'min clear.':>10s} {'error':>8s} "
-            f"{'error away':>10s} {'longest lag':>11s} {'p99 [ms]':>8s}")
+            f"{'error away':>10s} {'lag':>6s} {'off':>6s} {'ESS':>7s} {'p99 [ms]':>8s}")
     print(f"MPPI through obstacles (K = {cfg.K}, horizon {cfg.horizon:.1f} s, margin {cfg.obstacle_margin} m); "
-          "errors [m], lag = longest time > 1 m behind [s], p99 = iteration time")
+          "errors [m]; lag, off = longest time > 1 m behind the reference along its path, and > 1 m off it in any "
+          "direction [s]; ESS = median effective sample size; p99 = iteration time")
     print(head)
     print("-" * len(head))
     for r in runs:
         print(f"{r.scene:24s} {r.trajectory:15s} {r.loops:5d} {r.collisions:10d} {r.min_clearance_m:10.3f} "
-              f"{r.error_mean_m:8.3f} {r.error_away_m:10.3f} {r.longest_lag_s:11.2f} {r.iteration_p99_ms:8.2f}")
+              f"{r.error_mean_m:8.3f} {r.error_away_m:10.3f} {r.longest_lag_s:6.2f} {r.longest_off_s:6.2f} "
+              f"{r.ess_median:7.1f} {r.iteration_p99_ms:8.2f}")
     if args.out is not None:
         print(f"wrote pictures into {args.out}/")
     if args.json is not None:
-        write_json(args.json, {"runs": [{k: r.as_dict()[k] for k in ("scene", "trajectory", "loops", "collisions",
-                                        "min_clearance_m", "error_mean_m", "error_away_m", "longest_lag_s",
-                                        "iteration_p99_ms")}
-                                        for r in runs]})
+        write_json(args.json, {"runs": [r.as_dict() for r in runs]})
     return 1 if any(r.collisions or r.diverged for r in runs) else 0
 
 

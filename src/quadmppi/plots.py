@@ -1,6 +1,8 @@
-"""Figures: flown path against the reference, tracking error over time."""
+"""Figures: flown path against the reference, tracking error over time, scenes (and a GIF
+of a flight among moving obstacles: `animate_scene`)."""
 from __future__ import annotations
 
+import math
 import os
 
 import matplotlib
@@ -56,21 +58,32 @@ def plot_error(logs, path: str | os.PathLike, title: str = "") -> None:
     _save(fig, path)
 
 
-def _draw_scene(ax, scene, alpha: float = 0.35) -> None:
-    """Obstacles of a Scene on a 3-D axis: cylinders and spheres as surfaces, boxes and wall
-    pieces as faces, voxels as their occupied cell centres."""
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
+def _round_surfaces(ax, spheres, cylinders, alpha: float, color="0.35") -> list:
+    """Spheres and cylinders as surfaces on a 3-D axis; returns the artists."""
+    out = []
     th = np.linspace(0, 2 * np.pi, 32)
-    for c in scene.cylinders:
+    for c in cylinders:
         z = np.array([c.z_min, c.z_max])
         T, Z = np.meshgrid(th, z)
-        ax.plot_surface(c.centre[0] + c.radius * np.cos(T), c.centre[1] + c.radius * np.sin(T), Z,
-                        color="0.35", alpha=alpha, linewidth=0)
+        out.append(ax.plot_surface(c.centre[0] + c.radius * np.cos(T), c.centre[1] + c.radius * np.sin(T), Z,
+                                   color=color, alpha=alpha, linewidth=0))
     u, v = np.meshgrid(th, np.linspace(0, np.pi, 16))
-    for s in scene.spheres:
-        ax.plot_surface(s.centre[0] + s.radius * np.cos(u) * np.sin(v), s.centre[1] + s.radius * np.sin(u) * np.sin(v),
-                        s.centre[2] + s.radius * np.cos(v), color="0.35", alpha=alpha, linewidth=0)
+    for s in spheres:
+        out.append(ax.plot_surface(s.centre[0] + s.radius * np.cos(u) * np.sin(v),
+                                   s.centre[1] + s.radius * np.sin(u) * np.sin(v),
+                                   s.centre[2] + s.radius * np.cos(v), color=color, alpha=alpha, linewidth=0))
+    return out
+
+
+def _draw_scene(ax, scene, alpha: float = 0.35, t: float | None = None) -> None:
+    """Obstacles of a Scene on a 3-D axis: cylinders and spheres as surfaces, boxes and wall
+    pieces as faces, voxels as their occupied cell centres; moving obstacles where they are
+    at time t [s] (default 0)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    if getattr(scene, "has_moving", False):
+        scene = scene.obstacles_at(0.0 if t is None else t)
+    _round_surfaces(ax, scene.spheres, scene.cylinders, alpha)
     _, _, _, boxes, occ, _ = scene.packed()
     signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
     faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
@@ -97,12 +110,16 @@ def _equal_box(ax, pts: np.ndarray) -> None:
     ax.set_zlabel("z [m]")
 
 
-def plot_rollouts(scene, log, rollouts, costs, c_obs: float, path, title: str = "") -> None:
+def plot_rollouts(scene, log, rollouts, costs, c_obs: float, path, title: str = "", t: float | None = None,
+                  guides=None, guide_path=None) -> None:
     """Fig. 1 / Fig. 9: obstacles, reference, flown path and one iteration's rollouts coloured
-    by cost (green cheap → yellow dear), those that collide (cost ≥ c_obs) in red."""
+    by cost (green cheap → yellow dear), those that collide (cost ≥ c_obs) in red; moving
+    obstacles drawn where they are at time t [s] (default 0). guides: [(name, positions
+    (N+1, 3))] of the unperturbed guide rollouts; guide_path (m, 3): the global guide's repaired
+    reference over the horizon."""
     fig = plt.figure(figsize=(8, 6.5))
     ax = fig.add_subplot(projection="3d")
-    _draw_scene(ax, scene)
+    _draw_scene(ax, scene, t=t)
     ref, p = log.reference[:, :3], log.state[:, :3]
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "b--", lw=1.2, label="reference")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], color="tab:orange", lw=1.5, label="flown")
@@ -118,6 +135,11 @@ def plot_rollouts(scene, log, rollouts, costs, c_obs: float, path, title: str = 
         ax.plot(r[:, 0], r[:, 1], r[:, 2], color="red", lw=0.6, alpha=0.6)
     ax.plot([], [], color="green", lw=0.8, label="rollouts (cheap → dear)")
     ax.plot([], [], color="red", lw=0.8, label=f"colliding rollouts ({int(hit.sum())})")
+    if guide_path is not None and len(guide_path):
+        g = np.asarray(guide_path)
+        ax.plot(g[:, 0], g[:, 1], g[:, 2], color="black", lw=2.0, label="global guide (repaired reference)")
+    for (name, r), col in zip(guides or (), ("tab:purple", "tab:cyan", "tab:brown")):
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], color=col, lw=1.8, label=f"guide rollout: {name}")
     _equal_box(ax, np.vstack([ref, rollouts.reshape(-1, 3)]))
     ax.set_title(title or scene.name)
     ax.legend(loc="upper left", fontsize=8)
@@ -187,3 +209,134 @@ def plot_estimate(log, vehicle, plant, path: str | os.PathLike, title: str = "")
         ax.grid(alpha=0.3)
     axes[0].set_title(title or f"{log.trajectory}: observer estimate vs truth")
     _save(fig, path)
+
+
+# ---------------------------------------------------------------- animation
+def _footprints(scene) -> list[np.ndarray]:
+    """Top-view outlines (m, 2) of a static scene's boxes and wall pieces (convex hulls)."""
+    from scipy.spatial import ConvexHull
+
+    out = []
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    for b in scene.packed()[3]:
+        corners = (b[0:3] + (signs * b[3:6]) @ b[6:15].reshape(3, 3).T)[:, :2]
+        try:
+            out.append(corners[ConvexHull(corners).vertices])
+        except Exception:  # a degenerate (zero-area) footprint
+            out.append(corners)
+    return out
+
+
+def animate_scene(scene, log, path, t0: float | None = None, t1: float | None = None, fps: float = 20,
+                  view: str = "top", dpi: int = 72) -> None:
+    """A GIF of one pass of a flight: the obstacles at each frame's time (moving ones moved,
+    in red; in the top view drawn faint while out of the drone's height band), the reference
+    (dashed), the path flown so far and the drone (a disc or ball of the vehicle radius).
+    Frames every 1/fps s of simulated time from t0 (default the log's start) to t1 (default
+    one trajectory period later, or the log's end); view "top" (x-y) or "3d"; ~200-300 kB
+    for 4 s at 20 fps and the default dpi. Written whole (temporary file, then rename)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.patches import Circle, Polygon
+
+    from .world.scene import Cylinder, Sphere
+
+    if view not in ("top", "3d"):
+        raise ValueError(f"view = {view!r}: expected top or 3d")
+    if not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps = {fps!r}: must be a finite number > 0")
+    tl = np.asarray(log.t, dtype=np.float64)
+    if len(tl) < 2:
+        raise ValueError("log: needs at least 2 logged periods to animate")
+    t0 = float(tl[0]) if t0 is None else float(t0)
+    if t1 is None:
+        period = float(getattr(log, "period", 0.0) or 0.0)
+        t1 = min(t0 + period, float(tl[-1])) if period > 0 else float(tl[-1])
+    t1 = float(t1)
+    if not t1 > t0:
+        raise ValueError(f"t0 = {t0}, t1 = {t1}: need t1 > t0")
+    times = t0 + np.arange(int(math.floor((t1 - t0) * fps + 1e-9)) + 1) / fps
+    pos = np.column_stack([np.interp(times, tl, log.state[:, i]) for i in range(3)])
+    keep = (tl >= t0 - 1e-9) & (tl <= t1 + 1e-9)
+    ref = log.reference[keep, :3]
+    flown_t, flown = tl[keep], log.state[keep, :3]
+    moving = scene.moving() if getattr(scene, "has_moving", False) else ()
+    static = scene.static() if moving else scene
+    r = float(getattr(scene, "vehicle_radius", 0.25))
+    snap = [tuple(o.at(t) for o in moving) for t in times]
+
+    pts = [ref, flown, pos]
+    lo, hi = static.bounds()
+    if not static.is_empty:
+        pts.append(np.array([lo, hi]))
+    for objs in snap:
+        for o in objs:
+            c = o.centre if o.centre.shape == (3,) else np.array([*o.centre, 0.5 * (o.z_min + o.z_max)])
+            pts.append(np.array([c - o.radius, c + o.radius]))
+    allp = np.vstack(pts)
+
+    fig = plt.figure(figsize=(6.4, 4.8) if view == "top" else (6.0, 5.0))
+    if view == "top":
+        ax = fig.add_subplot()
+        for c in static.cylinders:
+            ax.add_patch(Circle(c.centre, c.radius, color="0.35", alpha=0.6, lw=0))
+        for s in static.spheres:
+            ax.add_patch(Circle(s.centre[:2], s.radius, color="0.35", alpha=0.6, lw=0))
+        for poly in _footprints(static):
+            ax.add_patch(Polygon(poly, closed=True, color="0.35", alpha=0.6, lw=0))
+        if static.grid is not None and static.grid.occupancy.any():
+            g = static.grid
+            xy = np.unique(g.cells()[:, :2], axis=0)
+            ctr = g.origin[:2] + (xy + 0.5) * g.resolution
+            ax.scatter(ctr[:, 0], ctr[:, 1], s=3, c="0.35", marker="s")
+        discs = [ax.add_patch(Circle(o.centre[:2], o.radius, color="tab:red", alpha=0.75, lw=0)) for o in snap[0]]
+        ax.plot(ref[:, 0], ref[:, 1], "b--", lw=1.0, label="reference")
+        (line,) = ax.plot([], [], color="tab:orange", lw=1.4, label="flown")
+        drone = ax.add_patch(Circle(pos[0, :2], r, color="tab:orange", zorder=5))
+        lo2, hi2 = allp[:, :2].min(axis=0) - 0.5, allp[:, :2].max(axis=0) + 0.5
+        ax.set_xlim(lo2[0], hi2[0])
+        ax.set_ylim(lo2[1], hi2[1])
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.grid(alpha=0.25)
+        ax.legend(loc="upper right", fontsize=7)
+
+        def draw(k: int):
+            z = pos[k, 2]
+            for d, o in zip(discs, snap[k]):
+                d.center = tuple(o.centre[:2])
+                if isinstance(o, Sphere):
+                    level = abs(o.centre[2] - z) <= o.radius + r
+                else:
+                    level = o.z_min - r <= z <= o.z_max + r
+                d.set_alpha(0.8 if level else 0.25)
+            m = flown_t <= times[k] + 1e-9
+            line.set_data(flown[m, 0], flown[m, 1])
+            drone.center = tuple(pos[k, :2])
+            ax.set_title(f"{scene.name}: t = {times[k]:.2f} s", fontsize=9)
+            return []
+    else:
+        ax = fig.add_subplot(projection="3d")
+        _draw_scene(ax, static, alpha=0.3)
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "b--", lw=1.0, label="reference")
+        (line,) = ax.plot([], [], [], color="tab:orange", lw=1.4, label="flown")
+        (drone,) = ax.plot([pos[0, 0]], [pos[0, 1]], [pos[0, 2]], "o", color="tab:orange", ms=6)
+        _equal_box(ax, allp)
+        ax.legend(loc="upper left", fontsize=7)
+        live: list = []
+
+        def draw(k: int):
+            for a in live:
+                a.remove()
+            live[:] = _round_surfaces(ax, [o for o in snap[k] if isinstance(o, Sphere)],
+                                      [o for o in snap[k] if isinstance(o, Cylinder)], 0.6, "tab:red")
+            m = flown_t <= times[k] + 1e-9
+            line.set_data_3d(flown[m, 0], flown[m, 1], flown[m, 2])
+            drone.set_data_3d([pos[k, 0]], [pos[k, 1]], [pos[k, 2]])
+            ax.set_title(f"{scene.name}: t = {times[k]:.2f} s", fontsize=9)
+            return []
+
+    anim = FuncAnimation(fig, draw, frames=len(times), interval=1000.0 / fps, blit=False)
+    with atomic_path(path) as tmp:
+        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
+    plt.close(fig)

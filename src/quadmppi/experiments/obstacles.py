@@ -1,12 +1,15 @@
-"""The obstacle experiments of Sec. IV-D: the pillar (Fig. 9), the slanted circle with pillars
-(Fig. 10a) and the line with walls (Fig. 10b), flown by MPPI with the collision cost of eq. 22."""
+"""The obstacle experiments of Sec. IV-D — the pillar (Fig. 9), the slanted circle with pillars
+(Fig. 10a), the line with walls (Fig. 10b) — and the scenes beyond the paper (a voxel map, moving
+obstacles, a forest), flown by MPPI with eq. 22, the graded clearance cost, guide samples and
+the global guide."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-SCENES = ("pillar", "slanted_circle_pillars", "line_walls")
+PAPER_SCENES = ("pillar", "slanted_circle_pillars", "line_walls")  # Sec. IV-D
+SCENES = ("pillar", "slanted_circle_pillars", "line_walls", "voxel_demo", "crossing", "swinging", "forest")
 FREE_CLEARANCE = 1.0  # m: a sample is "away from obstacles" when reference and drone are this clear
 
 
@@ -27,20 +30,43 @@ def obstacle_config():
 
 
 def away_mask(scene, log) -> np.ndarray:
-    """Samples where both the reference and the drone are ≥ FREE_CLEARANCE from every obstacle."""
-    return (scene.clearance(log.reference[:, :3]) >= FREE_CLEARANCE) & (
-        scene.clearance(log.state[:, :3]) >= FREE_CLEARANCE
+    """Samples where both the reference and the drone are ≥ FREE_CLEARANCE from every obstacle
+    (moving ones where they are at that sample's time)."""
+    return (scene.clearance(log.reference[:, :3], t=log.t) >= FREE_CLEARANCE) & (
+        scene.clearance(log.state[:, :3], t=log.t) >= FREE_CLEARANCE
     )
 
 
-def longest_lag(log, threshold: float = 1.0) -> float:
-    """Longest stretch [s] with the position error above `threshold`: a stuck drone shows here."""
-    above = log.position_error > threshold
+def _longest_run(above: np.ndarray, period: float) -> float:
     best = run = 0
     for a in above:
         run = run + 1 if a else 0
         best = max(best, run)
-    return best * log.control_period
+    return best * period
+
+
+def behind(log) -> np.ndarray:
+    """How far the drone is behind the reference along its direction of motion [m] (negative:
+    ahead): −(p − p_ref)·v̂_ref, or the whole position error where the reference moves slower
+    than 0.5 m/s (at a turn-around the direction means nothing)."""
+    e = log.state[:, 0:3] - log.reference[:, 0:3]
+    v = log.reference[:, 7:10]
+    speed = np.linalg.norm(v, axis=1)
+    along = -np.einsum("ij,ij->i", e, v) / np.maximum(speed, 1e-9)
+    return np.where(speed > 0.5, along, np.linalg.norm(e, axis=1))
+
+
+def longest_lag(log, threshold: float = 1.0) -> float:
+    """Longest stretch [s] with the drone more than `threshold` behind the reference along its
+    path (`behind`): a drone stuck at a dead end shows here, one flying a detour beside the
+    reference does not."""
+    return _longest_run(behind(log) > threshold, log.control_period)
+
+
+def longest_off(log, threshold: float = 1.0) -> float:
+    """Longest stretch [s] with the position error above `threshold` in any direction (a detour
+    beside the reference counts)."""
+    return _longest_run(log.position_error > threshold, log.control_period)
 
 
 class _Snapshot:
@@ -50,7 +76,7 @@ class _Snapshot:
     def __init__(self, ctrl, scene, distance: float = 2.0, count: int = 120) -> None:
         self.ctrl, self.scene, self.distance, self.count = ctrl, scene, distance, count
         self.name = ctrl.name
-        self.taken = None  # (t, paths, costs)
+        self.taken = None  # (t, paths, costs, guide rollouts, repaired reference over the horizon)
 
     def reset(self, state, t=0.0):
         self.ctrl.reset(state, t)
@@ -64,13 +90,28 @@ class _Snapshot:
     def vehicle(self):
         return self.ctrl.vehicle
 
+    @property
+    def last_ess(self):
+        return self.ctrl.last_ess
+
+    @property
+    def last_lambda(self):
+        return self.ctrl.last_lambda
+
     def step(self, t, state, trajectory):
         cmd = self.ctrl.step(t, state, trajectory)
-        if self.taken is None and float(self.scene.clearance(state[None, :3])[0]) < self.distance:
+        if self.taken is None and float(self.scene.clearance(state[None, :3], t=t)[0]) < self.distance:
             from ..mppi.inspect import last_rollouts
 
+            from ..mppi.inspect import guide_rollouts
+
             paths, costs = last_rollouts(self.ctrl, self.count)
-            self.taken = (t, paths, costs)
+            svc = self.ctrl.guide_service
+            guide = None
+            if svc is not None:
+                times = self.ctrl.state.t + np.linspace(0.0, self.ctrl.config.horizon, 31)
+                guide = svc.trajectory().sample(times).p
+            self.taken = (t, paths, costs, guide_rollouts(self.ctrl), guide)
         return cmd
 
 
@@ -83,9 +124,12 @@ class ObstacleRun:
     min_clearance_m: float
     error_mean_m: float
     error_away_m: float
-    longest_lag_s: float
+    longest_lag_s: float  # longest stretch > 1 m behind the reference along its path
+    longest_off_s: float  # longest stretch with the position error > 1 m (in any direction)
     iteration_p99_ms: float
     diverged: bool
+    ess_median: float  # effective sample size of the weights, median over the iterations
+    detours: int  # stretches of one period the global guide repaired (0 without it)
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -94,8 +138,8 @@ class ObstacleRun:
 def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str = False, config=None):
     """Fly MPPI through one scene along its trajectory.
 
-    Returns (ObstacleRun, FlightLog, snapshot) with snapshot = (t, rollout paths, costs) of the
-    first iteration near an obstacle, or None.
+    Returns (ObstacleRun, FlightLog, snapshot) with snapshot = (t, rollout paths, costs, guide
+    rollouts, repaired reference) of the first iteration near an obstacle, or None.
     """
     import quadmppi as qm
     from ..world import load_scene
@@ -107,7 +151,12 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
     cfg = (config or obstacle_config()).replace(seed=seed)
     ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
     snap = _Snapshot(ctrl, scene)
-    log = qm.sim.fly(snap, traj, loops=loops, seed=seed, scene=scene, progress=progress)
+    try:
+        log = qm.sim.fly(snap, traj, loops=loops, seed=seed, scene=scene, progress=progress)
+        svc = ctrl.guide_service
+        detours = 0 if svc is None else sum(len(r.detours) for r in svc.repairs)
+    finally:
+        ctrl.close()
     m = log.metrics()
     away = away_mask(scene, log)
     err = log.position_error
@@ -115,13 +164,16 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
         scene=scene.name, trajectory=traj.name, loops=loops, collisions=m["collisions"],
         min_clearance_m=m["min_clearance_m"], error_mean_m=m["error_mean_m"],
         error_away_m=float(err[away].mean()) if away.any() else float("nan"),
-        longest_lag_s=longest_lag(log), iteration_p99_ms=m["iteration_ms"]["p99"], diverged=m["diverged"],
+        longest_lag_s=longest_lag(log), longest_off_s=longest_off(log), iteration_p99_ms=m["iteration_ms"]["p99"], diverged=m["diverged"],
+        ess_median=float(np.nanmedian(log.ess)) if np.isfinite(log.ess).any() else float("nan"), detours=detours,
     )
     return run, log, snap.taken
 
 
 def write_figures(scene, log, snapshot, c_obs: float, out) -> list:
-    """Fig. 9-style rollouts picture (if a snapshot was taken) and the Fig. 10-style loops view."""
+    """Fig. 9-style rollouts picture (if a snapshot was taken; with the guide rollouts and the
+    global guide's path), the Fig. 10-style loops view and, for a scene with moving obstacles,
+    a GIF of the first pass."""
     from pathlib import Path
 
     from ..plots import plot_rollouts, plot_scene_loops
@@ -129,11 +181,18 @@ def write_figures(scene, log, snapshot, c_obs: float, out) -> list:
     out = Path(out)
     paths = []
     if snapshot is not None:
-        t, roll, costs = snapshot
+        t, roll, costs, guides, guide_path = snapshot
         p = out / f"{scene.name}_rollouts.png"
-        plot_rollouts(scene, log, roll, costs, c_obs, p, title=f"{scene.name}: rollouts at t = {t:.2f} s")
+        plot_rollouts(scene, log, roll, costs, c_obs, p, title=f"{scene.name}: rollouts at t = {t:.2f} s",
+                      t=t if scene.has_moving else None, guides=guides, guide_path=guide_path)
         paths.append(p)
     p = out / f"{scene.name}_loops.png"
     plot_scene_loops(scene, log, p)
     paths.append(p)
+    if scene.has_moving:  # one pass of the moving obstacles, animated
+        from ..plots import animate_scene
+
+        p = out / f"{scene.name}_pass.gif"
+        animate_scene(scene, log, p)
+        paths.append(p)
     return paths

@@ -5,12 +5,21 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from ..planning.params import GuideParams
 from ..validation import finite, flag
 from .observer import ObserverParams
 
 QUAT_METRICS = ("approx", "angle")  # eq. 21, eq. 19
 INPUT_COSTS = ("absolute", "hover", "reference")
 TAILS = ("hold", "reference")
+GUIDES = ("se3", "global", "brake")
+COLLISION_CHECKS = ("field", "exact")
+
+
+def _planner() -> GuideParams:
+    """The global guide's settings for MPPI: `GuideParams()` with a stronger pull to the reference
+    (deviation penalty 5 instead of 1), so that detours hug the obstacles."""
+    return GuideParams(deviation_penalty=5.0)
 
 
 def _vec(name: str, value, n: int, positive: bool = False) -> tuple[float, ...]:
@@ -47,6 +56,22 @@ class MPPIConfig:
     c_w: float = 20.0  # body-rate weight [s²/rad²]
     c_obs: float = 1e6  # collision cost per colliding state, eq. 22
     obstacle_margin: float = 0.15  # m, added to the scene's vehicle radius in the rollouts' collision check
+    c_clear: float = 2000.0  # weight of the graded clearance term c_clear (1 − c/m)² per step (cost.obstacle_cost)
+    clearance_margin: float = 0.3  # m, margin m of the graded clearance term (beyond obstacle_margin)
+    collision_check: str = "field"  # the rollouts' obstacle queries: "field" (distance field, O(1)) or "exact"
+    field_resolution: float = 0.1  # m, cell of the distance field (interpolation error ≤ (√3/2)·resolution)
+    # Guide samples (mppi/guides.py) and the global guide (planning.py): used when there is a scene
+    guides: tuple[str, ...] = ("se3", "global", "brake")  # ancillary policies whose rollouts join the sample set
+    guide_rollouts: int = 64  # rollouts drawn around each guide's sequence (a multiple of 64 runs fastest)
+    guide_correction: bool = True  # importance-sampling correction of the mixture (Biased-MPPI); False: cost only
+    global_guide: bool = True  # repair the reference where it runs into obstacles (planning.GlobalGuide)
+    guide_clearance: float = 0.15  # m, clearance of the repaired reference beyond obstacle_margin
+    track_guide: bool = True  # the rollouts' cost tracks the repaired reference (False: only the "global" guide follows it)
+    planner: GuideParams = field(default_factory=_planner)  # the global guide's settings (its clearance is set from the two above)
+    # Temperature
+    adaptive_lambda: bool = False  # adapt λ every iteration to hold the ESS near ess_target·K
+    ess_target: float = 0.02  # fraction of K, target effective sample size of adaptive λ
+    lam_range: tuple[float, float] = (1.0, 1e5)  # bounds of adaptive λ, cost units
     quat_metric: str = "approx"  # "approx" = eq. 21, "angle" = eq. 19
     input_cost: str = "reference"  # ‖u − u_b‖²_R with u_b = 0 ("absolute", eq. 16), hover, or the flat reference input
     tail: str = "reference"  # how the re-sampled nominal is extended past its end: "hold" or the reference input
@@ -78,13 +103,43 @@ class MPPIConfig:
         object.__setattr__(self, "sigma", _vec("sigma", self.sigma, 4))
         object.__setattr__(self, "R", _vec("R", self.R, 4))
         object.__setattr__(self, "R_delta", _vec("R_delta", self.R_delta, 4))
-        for name, allowed in (("quat_metric", QUAT_METRICS), ("input_cost", INPUT_COSTS), ("tail", TAILS)):
+        for name in ("c_clear", "clearance_margin", "guide_clearance"):
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0))
+        object.__setattr__(self, "field_resolution", finite("field_resolution", self.field_resolution, lo=0.01,
+                                                            hi=1.0, unit="m"))
+        if isinstance(self.guides, str) or not all(isinstance(g, str) for g in self.guides):
+            raise ValueError(f"guides = {self.guides!r}: must be a sequence of names from {', '.join(GUIDES)}")
+        object.__setattr__(self, "guides", tuple(self.guides))
+        for g in self.guides:
+            if g not in GUIDES:
+                raise ValueError(f"guides = {self.guides!r}: unknown guide {g!r}; expected names from {', '.join(GUIDES)}")
+        if len(set(self.guides)) != len(self.guides):
+            raise ValueError(f"guides = {self.guides!r}: a guide is named twice")
+        gr = self.guide_rollouts
+        if not isinstance(gr, int) or isinstance(gr, bool) or gr < 1:
+            raise ValueError(f"guide_rollouts = {gr!r}: must be an integer >= 1")
+        flag("guide_correction", self.guide_correction)
+        flag("global_guide", self.global_guide)
+        flag("track_guide", self.track_guide)
+        flag("adaptive_lambda", self.adaptive_lambda)
+        object.__setattr__(self, "ess_target", finite("ess_target", self.ess_target, lo=0.0, hi=1.0, strict=True))
+        try:
+            lr = tuple(float(v) for v in self.lam_range)
+        except (TypeError, ValueError):
+            raise ValueError(f"lam_range = {self.lam_range!r}: must be two numbers 0 < min <= max") from None
+        if len(lr) != 2 or not all(math.isfinite(v) and v > 0 for v in lr) or lr[0] > lr[1]:
+            raise ValueError(f"lam_range = {self.lam_range!r}: must be two finite numbers 0 < min <= max")
+        object.__setattr__(self, "lam_range", lr)
+        for name, allowed in (("quat_metric", QUAT_METRICS), ("input_cost", INPUT_COSTS), ("tail", TAILS),
+                              ("collision_check", COLLISION_CHECKS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} = {getattr(self, name)!r}: expected one of {', '.join(allowed)}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed = {self.seed!r}: must be an integer >= 0")
         flag("disturbance_observer", self.disturbance_observer)
         flag("delay_compensation", self.delay_compensation)
+        if not isinstance(self.planner, GuideParams):
+            raise ValueError(f"planner = {self.planner!r}: must be a quadmppi.planning.GuideParams")
         if not isinstance(self.observer, ObserverParams):
             raise ValueError(f"observer = {self.observer!r}: must be an ObserverParams")
         for name in ("command_delay", "estimate_delay"):
@@ -93,9 +148,10 @@ class MPPIConfig:
     @classmethod
     def paper(cls) -> "MPPIConfig":
         """Table II exactly, with the paper's cost forms (eq. 16 absolute input cost, hold tail) and,
-        as in the paper, no disturbance observer nor delay compensation."""
+        as in the paper, no disturbance observer nor delay compensation, and eq. 22 alone for the
+        obstacles (the indicator on the exact primitives, no guides, no global guide)."""
         return cls(dt=0.1, lam=1e-4, c_p=400.0, input_cost="absolute", tail="hold", disturbance_observer=False,
-                   delay_compensation=False)
+                   delay_compensation=False, c_clear=0.0, collision_check="exact", guides=(), global_guide=False)
 
     def replace(self, **changes) -> "MPPIConfig":
         return dataclasses.replace(self, **changes)

@@ -1,6 +1,7 @@
 """The MPPI controller of the paper (Alg. 1 with the interpolated nominal of Sec. IV-B)."""
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import math
@@ -13,10 +14,13 @@ from ..model.dynamics import P_ETA, feasible_input
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
 from .cost import pack_cost
-from .kernels import rollout_costs, weighted_update
+from .guides import GUIDE_GLOBAL, guide_sequences, mixture_shift, policy_codes
+from .kernels import adapt_temperature, rollout_costs, softmin_weights, weighted_sum
 from .noise import NORMALS, iteration_key
 from .observer import CommandHistory, DisturbanceEstimate, DisturbanceObserver, predict_forward
 from ..world.collision import empty_packed
+from ..world.field import DistanceField, empty_field
+from ..world.moving import QCOLS, empty_moving, moving_chords
 
 
 @dataclass(frozen=True)
@@ -60,14 +64,44 @@ class MPPIController:
         self.vehicle = vehicle or VehicleParams.paper_sim()
         self.config = config or MPPIConfig()
         self.scene = scene
+        c = self.config
         # The rollouts see every obstacle grown by a safety margin: the plant is not the model.
-        self._S = (
-            scene.replace(vehicle_radius=scene.vehicle_radius + self.config.obstacle_margin).packed()
-            if scene is not None
-            else empty_packed(0.25)
-        )
+        inflated = scene.replace(vehicle_radius=scene.vehicle_radius + c.obstacle_margin) if scene is not None else None
+        self._S = inflated.packed() if inflated is not None else empty_packed(0.25)
+        self._M = scene.moving_packed() if scene is not None else empty_moving()
+        self.field = None  # the distance field of the static obstacles the rollouts query (world/field.py)
+        if inflated is not None and c.collision_check == "field" and not inflated.static().is_empty:
+            self.field = DistanceField.from_scene(inflated.static(), resolution=c.field_resolution)
+        if self.field is not None and c.obstacle_margin < self.field.error:
+            raise ValueError(f"obstacle_margin = {c.obstacle_margin} m: must be >= the distance field's interpolation "
+                             f"error {self.field.error:.3f} m (field_resolution = {c.field_resolution} m), so that a "
+                             "motion the field passes stays clear of the real obstacles; lower field_resolution or use "
+                             "collision_check='exact'")
+        self._F = self.field.packed if self.field is not None else empty_field()
+        # The global guide: repairs the reference where it runs into the static obstacles.
+        self._guide = None
+        if scene is not None and c.global_guide and not scene.static().is_empty:
+            from ..planning import GlobalGuide
+
+            # the repaired path keeps guide_clearance from the real obstacles' vehicle ball: beyond
+            # the rollouts' margin, so that MPPI can track it without its graded cost pushing off it
+            self._guide = GlobalGuide(scene.static(), dataclasses.replace(
+                c.planner, clearance=c.obstacle_margin + c.guide_clearance))
+        self._service = None  # (trajectory, GuideService) once a trajectory is flown
+        # Guides join the sample set in obstacle flight only: in free space the nominal's own
+        # neighbourhood holds the optimum and a guide block would only take sample share and time.
+        flies_scene = scene is not None and not scene.is_empty
+        names = [g for g in c.guides if flies_scene and (g != "global" or self._guide is not None)]
+        self._policies = policy_codes(names)
+        G = len(names)
+        if G and c.K - G * c.guide_rollouts < 2:
+            raise ValueError(f"guide_rollouts = {c.guide_rollouts}: {G} guides ({', '.join(names)}) × "
+                             f"{c.guide_rollouts} leave fewer than 2 of K = {c.K} rollouts around the nominal")
+        self._bounds = np.array([0, *(c.K - (G - i) * c.guide_rollouts for i in range(G)), c.K], dtype=np.int64)
+        self._alpha = np.diff(self._bounds).astype(np.float64) / c.K
+        self._lam = float(c.lam)
         self.safe_mode = safe_mode
-        v, c = self.vehicle, self.config
+        v = self.vehicle
         self._P = v.as_array()
         self._C = pack_cost(c)
         self._std = np.sqrt(np.asarray(c.sigma, dtype=np.float64))
@@ -81,19 +115,25 @@ class MPPIController:
         in_flight = c.command_delay + c.estimate_delay
         self._history = CommandHistory(self._hover, capacity=int(math.ceil(in_flight / c.control_period)) + 8)
         # Work arrays reused every iteration (no allocation in the loop).
+        self._means = np.zeros((G + 1, c.N, 4))
+        self._maha = np.zeros((c.K, G + 1))
+        self._shift = np.zeros(c.K)
+        self._Q = np.zeros((c.N, self._M[0].shape[0], QCOLS))  # the moving obstacles' chords over the horizon
         self._noise = np.zeros((c.K, c.N, 4))
         self._costs = np.zeros(c.K)
         self._weights = np.zeros(c.K)
         self._delta = np.zeros((c.N, 4))
         self._base = np.zeros((c.N, 4))
         self.last_ess = float("nan")
+        self.last_lambda = float("nan")
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(0.0)
         self._cuda = None  # backend "cuda": the rollouts and eq. 5 on the GPU (mppi/cuda.py)
         if backend == "cuda":
             from .cuda import CudaRollouts  # imports numba.cuda: only when asked for
 
-            self._cuda = CudaRollouts(self._P, self._C, self._S, self._std, self._lo, self._hi, c.dt, c.K, c.N)
+            self._cuda = CudaRollouts(self._P, self._C, self._S, self._std, self._lo, self._hi, c.dt, c.K, c.N,
+                                      F=self._F, bounds=self._bounds, moving=self._M[0].shape[0])
         self._warm_up()
 
     # -- public interface -------------------------------------------------------------
@@ -101,6 +141,7 @@ class MPPIController:
         """Start again at hover input (Alg. 1 lines 1–2) with the noise key at its seed, the
         observer at neutral estimates and no command in flight (the vehicle holds hover)."""
         self.state = self._initial_state(float(t) + self._lead)
+        self._lam = float(self.config.lam)
         self._P[:] = self._P0
         self._history.reset(self._hover)
         if self._observer is not None:
@@ -115,7 +156,9 @@ class MPPIController:
         c = self.config
         x, t_plan = self._start_state(float(t), x)
         times = t_plan + self._offsets
-        ref = trajectory.sample(times, mass=self.vehicle.mass)
+        repaired = self._tracked(trajectory, float(t))
+        tracked = repaired if c.track_guide else trajectory
+        ref = tracked.sample(times, mass=self.vehicle.mass)
         ref_u = np.column_stack([ref.thrust / self._P[P_ETA], ref.body_rates])[: c.N]
         nominal = self._resample(self.state, t_plan, ref_u)
         if c.input_cost == "absolute":
@@ -125,15 +168,37 @@ class MPPIController:
         else:
             self._base[:] = ref_u
         key = iteration_key(c.seed, self.state.iteration)
+        if self._Q.shape[1]:
+            moving_chords(self._M, t_plan, c.dt, c.N, self._Q)
+        means = self._means
+        means[0] = nominal
+        if self._policies.shape[0]:
+            orig = ref if tracked is trajectory else trajectory.sample(times, mass=self.vehicle.mass)
+            guide = ref if repaired is tracked else repaired.sample(times, mass=self.vehicle.mass)
+            guide_sequences(self._P, x, self._policies, orig.state, orig.a, orig.yaw, guide.state, guide.a,
+                            self._lo, self._hi, c.dt, means[1:])
         if self._cuda is not None:
-            self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs, self._P)
-            self.last_ess = self._cuda.update(self._costs, c.lam, self._weights, self._delta)
+            self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs, self._P,
+                                means=means, Q=self._Q, maha=self._maha)
         else:
             rollout_costs(
-                self._P, self._C, self._S, NORMALS, x, nominal, self._base, self.state.u_prev, ref.state,
-                self._std, self._lo, self._hi, c.dt, key, self._noise, self._costs,
+                self._P, self._C, self._S, self._F, self._Q, NORMALS, x, means, self._bounds, self._base,
+                self.state.u_prev, ref.state, self._std, self._lo, self._hi, c.dt, key, self._noise,
+                self._costs, self._maha,
             )
-            self.last_ess = weighted_update(self._costs, self._noise, c.lam, self._weights, self._delta)
+        if self._policies.shape[0] and c.guide_correction:
+            mixture_shift(self._maha, self._alpha, self._shift)
+        if c.adaptive_lambda:
+            lo, hi = c.lam_range
+            self._lam, self.last_ess = adapt_temperature(self._costs, self._shift, self._lam, c.ess_target * c.K,
+                                                         lo, hi, self._weights)
+        else:
+            self.last_ess = softmin_weights(self._costs, self._shift, self._lam, self._weights)
+        self.last_lambda = self._lam
+        if self._cuda is not None:
+            self._cuda.sum(self._weights, self._delta)
+        else:
+            weighted_sum(self._weights, self._noise, self._delta)
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
         nominal += self._delta
         np.clip(nominal, self._lo, self._hi, out=nominal)
@@ -152,7 +217,30 @@ class MPPIController:
         """Costs S_k of the last iteration's rollouts (copy)."""
         return self._costs.copy()
 
+    @property
+    def guide_service(self):
+        """The global guide's background planner for the trajectory being flown (None without one)."""
+        return None if self._service is None else self._service[1]
+
+    def close(self) -> None:
+        """Stop the global guide's planner thread (also done when the controller is collected)."""
+        if self._service is not None:
+            self._service[1].stop()
+            self._service = None
+
     # -- internals --------------------------------------------------------------------
+    def _tracked(self, trajectory, t: float):
+        """The reference the rollouts track: the global guide's repair of `trajectory`, if any."""
+        if self._guide is None or isinstance(trajectory, _Hover):
+            return trajectory
+        if self._service is None or self._service[0] is not trajectory:
+            from ..planning import GuideService
+
+            self.close()
+            self._service = (trajectory, GuideService(self._guide, trajectory))
+            self._service[1].start(t)
+        return self._service[1].advance(t)
+
     @property
     def _lead(self) -> float:
         """How far ahead of the step time the plan starts: the command delay, when compensated."""
@@ -249,7 +337,7 @@ class _Hover:
         n = len(np.atleast_1d(times))
         state = np.zeros((n, 13))
         state[:, 3] = 1.0
-        return _HoverSample(state, np.full(n, self._thrust), np.zeros((n, 3)))
+        return _HoverSample(state, np.full(n, self._thrust), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n))
 
 
 @dataclass(frozen=True)
@@ -257,3 +345,5 @@ class _HoverSample:
     state: np.ndarray
     thrust: np.ndarray
     body_rates: np.ndarray
+    a: np.ndarray
+    yaw: np.ndarray

@@ -11,12 +11,19 @@ import math
 import numpy as np
 from numba import njit
 
+from ..world.collision import META_RADIUS, clearance, obstacle_count, segment_in_collision
+from ..world.field import FM_ERR, FM_RADIUS, field_clearance, field_sd_clamped, field_segment_bound
+from ..world.moving import chord_clearance, chord_hit
+
 C_P, C_V, C_Q, C_W = 0, 1, 2, 3
 C_R = 4  # 4 entries, diag R
 C_RD = 8  # 4 entries, diag R_Δ
 C_METRIC = 12  # 0: eq. 21, 1: eq. 19
 C_OBS = 13
-C_SIZE = 14
+C_CLEAR = 14  # weight of the graded clearance term
+C_MARGIN = 15  # margin of the graded clearance term [m]
+C_EXACT = 16  # 1: exact primitives for the rollouts' obstacle checks, 0: the distance field
+C_SIZE = 17
 
 _jit = njit(cache=True, inline="always")
 
@@ -74,6 +81,85 @@ def input_cost(C, u0, u1, u2, u3, b, p0, p1, p2, p3):
     )
 
 
+@_jit
+def has_obstacles(S, Q):
+    """Whether the packed static scene S or the moving obstacles' chord table Q
+    (`world.moving.moving_chords`) hold anything to check."""
+    return obstacle_count(S) > 0 or Q.shape[1] > 0
+
+
+@_jit
+def end_clearance(C, S, F, x, y, z):
+    """The distance field's clearance at a rollout position, which `obstacle_cost` takes for
+    the end of each step (and carries to the next as its start); +inf when the exact
+    primitives are used or there is no static obstacle. Branch-free, so that the CPU kernel's
+    loop over a block of rollouts can compute it for all of them at once."""
+    if C[C_EXACT] != 0.0 or obstacle_count(S) == 0:
+        return math.inf
+    return field_sd_clamped(F, x, y, z) - F[0][FM_RADIUS]
+
+
+@njit(cache=True)  # not inlined: one compiled body for every kernel, and a far shorter compile
+def obstacle_cost(C, S, F, Q, j, ax, ay, az, bx, by, bz, ca, cb):
+    """The obstacle terms of rollout step j, the motion a → b:
+
+        c_obs · 1[the motion touches an obstacle]  +  c_clear (1 − c/m)²  if c < m,
+
+    the indicator of eq. 22 on the whole segment, and a graded clearance term inside a margin m
+    (Nav2's "critical cost" idea: of two collision-free rollouts the one farther from the
+    obstacles costs less, which the indicator alone cannot tell apart); c is the clearance at b
+    (or the least found along the motion when it had to be traced).
+
+    With the distance field F (`world.field`, the default), ca and cb are the field's clearances
+    at a and b (`end_clearance`; the caller carries each step's cb to the next as ca): they
+    cover the segment when ca + cb − 2·err ≥ ‖b − a‖ (the balls of radius ca − err and cb − err
+    about the ends, clear of obstacles by the field's error bound err, then cover it), which
+    costs no further read; otherwise the midpoint's ball is tried, and failing that the segment
+    is sphere-traced (`field.field_segment_bound`). The field's verdict is within err (≤ (√3/2)
+    resolution) of the surface; the controller's obstacle margin exceeds err, so a motion the
+    field passes stays clear of the real obstacles. With the exact primitives of S
+    (C[C_EXACT] = 1): the segment test of `collision` and, for the graded term, the clearance at
+    b. Moving obstacles are tested at their predicted positions over the step: the chords of
+    their motion in Q (`world.moving.moving_chords`, made once an iteration).
+    The vehicle radius (grown by the controller's margin) is S's."""
+    w = C[C_CLEAR]
+    m = C[C_MARGIN]
+    hit = False
+    c = math.inf
+    if obstacle_count(S) > 0:
+        if C[C_EXACT] != 0.0:
+            hit = segment_in_collision(S, ax, ay, az, bx, by, bz)
+            if w > 0.0:
+                c = clearance(S, bx, by, bz)
+        else:
+            err = F[0][FM_ERR]
+            dx, dy, dz = bx - ax, by - ay, bz - az
+            L = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if ca + cb - 2.0 * err >= L and cb > err:
+                c = cb
+            else:  # the midpoint's ball may close the gap; else trace
+                cm = field_clearance(F, 0.5 * (ax + bx), 0.5 * (ay + by), 0.5 * (az + bz))
+                h = 0.5 * L
+                if cm > err and cb > err and ca + cm - 2.0 * err >= h and cm + cb - 2.0 * err >= h:
+                    c = cm if cm < cb else cb
+                else:
+                    enough = m if w > 0.0 and m > err else err
+                    c = field_segment_bound(F, ax, ay, az, bx, by, bz, 0.0, enough)
+                    hit = not (c > 0.0)
+    if Q.shape[1] > 0:
+        r = S[0][META_RADIUS]
+        if chord_hit(Q, j, r, ax, ay, az, bx, by, bz):
+            hit = True
+        if w > 0.0:
+            cm = chord_clearance(Q, j, r, bx, by, bz)
+            c = cm if cm < c else c
+    s = C[C_OBS] if hit else 0.0
+    if w > 0.0 and m > 0.0 and c < m:
+        e = 1.0 - (c if c > 0.0 else 0.0) / m
+        s += w * e * e
+    return s
+
+
 def pack_cost(cfg) -> np.ndarray:
     """The cost weights of an `MPPIConfig` as the packed vector C."""
     c = np.zeros(C_SIZE)
@@ -82,4 +168,7 @@ def pack_cost(cfg) -> np.ndarray:
     c[C_RD : C_RD + 4] = cfg.R_delta
     c[C_METRIC] = 0.0 if cfg.quat_metric == "approx" else 1.0
     c[C_OBS] = cfg.c_obs
+    c[C_CLEAR] = cfg.c_clear
+    c[C_MARGIN] = cfg.clearance_margin
+    c[C_EXACT] = 1.0 if cfg.collision_check == "exact" else 0.0
     return c

@@ -10,7 +10,11 @@ options (here `inline="always"`, so the whole rollout is inlined into one kernel
 fails only for an njit function given an explicit signature (its compilation is then
 disabled). So those modules need no CUDA decorators and the CPU build is untouched. The
 kernel itself is cached on disk (`cache=True`). The packed scene arrives as its six
-arrays, separately, and is rebuilt as the tuple `S` inside the kernel (`world.collision`).
+arrays, separately, and is rebuilt as the tuple `S` inside the kernel (`world.collision`);
+so does the distance field `F` (three arrays, `world.field`); the moving obstacles
+(`world.moving`) arrive as this iteration's chord table Q. The guide sequences travel with the
+nominal as `means`; the Mahalanobis
+distances of the mixture's correction (`guides.mixture_shift`) come back with the costs.
 
 Precision: float64 throughout, as on the host, so that the GPU's costs equal the CPU's up
 to rounding (NVVM contracts a*b + c into FMAs and libdevice's exp/log/sin/cos may differ
@@ -100,13 +104,15 @@ def require_cuda() -> None:
 if cuda is not None:
 
     @cuda.jit(cache=True)
-    def rollout_kernel(P, C, meta, spheres, cylinders, boxes, occupancy, distance, Z, x0, nominal, base, u_prev,
-                       ref, std, lo, hi, dt, key, noise, costs):
+    def rollout_kernel(P, C, meta, spheres, cylinders, boxes, occupancy, distance, fmeta, fvalues, fcoarse, Q, Z, x0,
+                       means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha):
         """Thread k runs rollout k: `kernels.rollout_one`, the CPU kernel's loop body."""
         k = cuda.grid(1)
         if k < costs.shape[0]:
             S = (meta, spheres, cylinders, boxes, occupancy, distance)
-            rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs)
+            F = (fmeta, fvalues, fcoarse)
+            rollout_one(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs,
+                        maha)
 
     @cuda.jit(cache=True)
     def _partial_sums(weights, noise, chunk, partial):
@@ -161,9 +167,12 @@ class CudaRollouts:
     `rollouts` computes exactly what `kernels.rollout_costs` computes (module doc).
     """
 
-    def __init__(self, P, C, S, std, lo, hi, dt: float, K: int, N: int,
+    def __init__(self, P, C, S, std, lo, hi, dt: float, K: int, N: int, F=None, bounds=None, moving: int = 0,
                  threads_per_block: int = THREADS_PER_BLOCK) -> None:
         require_cuda()
+        from ..world.field import empty_field
+        from ..world.moving import QCOLS
+
         self.K, self.N = int(K), int(N)
         self.dt = float(dt)
         self.threads_per_block = int(threads_per_block)
@@ -172,29 +181,35 @@ class CudaRollouts:
         self._C = cuda.to_device(np.ascontiguousarray(C, f8))
         meta, sph, cyl, box, occ, dist = S
         self._S = tuple(cuda.to_device(np.ascontiguousarray(a)) for a in (meta, sph, cyl, box, occ, dist))
+        self._F = tuple(cuda.to_device(np.ascontiguousarray(a)) for a in (F if F is not None else empty_field()))
+        self._Q = cuda.device_array((max(int(N), 1), int(moving), QCOLS), f8)  # the chord table, per iteration
+        b = np.array([0, self.K] if bounds is None else bounds, dtype=np.int64)
+        self.G1 = b.shape[0] - 1  # sampling components: the nominal and the guides
+        self._bounds = cuda.to_device(b)
         self._Z = cuda.to_device(np.ascontiguousarray(NORMALS))
         self._std = cuda.to_device(np.ascontiguousarray(std, f8))
         self._lo = cuda.to_device(np.ascontiguousarray(lo, f8))
         self._hi = cuda.to_device(np.ascontiguousarray(hi, f8))
-        K, N = self.K, self.N
+        K, N, G1 = self.K, self.N, self.G1
         self._noise = cuda.device_array((K, N, 4), f8)
         self._costs = cuda.device_array(K, f8)
+        self._maha = cuda.device_array((K, G1), f8)
         self._weights = cuda.device_array(K, f8)
         # Σ_k in ~√K chunks of ~√K rollouts, then Σ over the chunks: both short and fixed in order.
         self._chunk = max(1, math.isqrt(K))
         n_chunks = -(-K // self._chunk)
         self._partial = cuda.device_array((n_chunks, N, 4), f8)
         self._delta = cuda.device_array((N, 4), f8)
-        # One packed input vector: [P | x0 (13) | u_prev (4) | nominal (N·4) | base (N·4) | ref ((N+1)·13)].
-        sizes = (self._P0.shape[0], 13, 4, 4 * N, 4 * N, 13 * (N + 1))
+        # One packed input vector: [P | x0 (13) | u_prev (4) | means (G1·N·4) | base (N·4) | ref ((N+1)·13)].
+        sizes = (self._P0.shape[0], 13, 4, G1 * 4 * N, 4 * N, 13 * (N + 1))
         ends = np.cumsum(sizes)
         starts = ends - np.asarray(sizes)
-        shapes = (self._P0.shape, (13,), (4,), (N, 4), (N, 4), (N + 1, 13))
+        shapes = (self._P0.shape, (13,), (4,), (G1, N, 4), (N, 4), (N + 1, 13))
         self._host_in = cuda.pinned_array(int(ends[-1]), f8)
         self._dev_in = cuda.device_array(int(ends[-1]), f8)
         self._host_views = [self._host_in[a:b].reshape(s) for a, b, s in zip(starts, ends, shapes)]
         dev = [self._dev_in[int(a):int(b)].reshape(s) for a, b, s in zip(starts, ends, shapes)]
-        self._d_P, self._d_x0, self._d_uprev, self._d_nominal, self._d_base, self._d_ref = dev
+        self._d_P, self._d_x0, self._d_uprev, self._d_means, self._d_base, self._d_ref = dev
         # Launch configurations made once (so is Numba-CUDA's low-occupancy warning, which small K
         # and the (N, 4)-sized sums trigger by design; it is silenced here).
         n = n_chunks * N * 4
@@ -204,37 +219,53 @@ class CudaRollouts:
             self._launch_partial = _partial_sums[-(-n // _SUM_THREADS), _SUM_THREADS]
             self._launch_chunks = _sum_chunks[-(-(N * 4) // _SUM_THREADS), _SUM_THREADS]
 
-    def rollouts(self, x0, nominal, base, u_prev, ref, key, costs: np.ndarray, P=None) -> None:
+    def rollouts(self, x0, nominal, base, u_prev, ref, key, costs: np.ndarray, P=None, means=None, Q=None,
+                 maha: np.ndarray | None = None) -> None:
         """Run the K rollouts on the device; write their costs into the host array `costs` (K,).
 
-        Same arguments and meaning as `kernels.rollout_costs` (the noise stays on the device);
-        P, the packed vehicle with this iteration's disturbance estimates, defaults to the one
-        given at construction."""
-        hP, hx0, hup, hnom, hbase, href = self._host_views
+        Same arguments and meaning as `kernels.rollout_costs` (the noise stays on the device):
+        `means` (G1, N, 4) the nominal and the guide sequences (default: the nominal alone),
+        `Q` this horizon's chord table of the moving obstacles (`world.moving.moving_chords`; needed
+        when they were counted at construction), `maha` (K, G1) receives the Mahalanobis distances
+        when there are guides. P, the packed
+        vehicle with this iteration's disturbance estimates, defaults to the one given at
+        construction."""
+        hP, hx0, hup, hmeans, hbase, href = self._host_views
         hP[:] = self._P0 if P is None else P
         hx0[:] = x0
         hup[:] = u_prev
-        hnom[:] = nominal
+        hmeans[:] = nominal[None] if means is None else means
         hbase[:] = base
         href[:] = ref[: self.N + 1]
         self._dev_in.copy_to_device(self._host_in)
         m, sph, cyl, box, occ, dist = self._S
+        fm, fv, fc = self._F
+        if self._Q.shape[1]:
+            self._Q.copy_to_device(np.ascontiguousarray(Q))
         self._launch_rollouts(
-            self._d_P, self._C, m, sph, cyl, box, occ, dist, self._Z, self._d_x0, self._d_nominal, self._d_base,
-            self._d_uprev, self._d_ref, self._std, self._lo, self._hi, self.dt, np.uint64(key),
-            self._noise, self._costs,
+            self._d_P, self._C, m, sph, cyl, box, occ, dist, fm, fv, fc, self._Q, self._Z, self._d_x0, self._d_means,
+            self._bounds, self._d_base, self._d_uprev, self._d_ref, self._std, self._lo, self._hi, self.dt,
+            np.uint64(key), self._noise, self._costs, self._maha,
         )
         self._costs.copy_to_host(costs)
+        if maha is not None and self.G1 > 1:
+            self._maha.copy_to_host(maha)
 
-    def update(self, costs: np.ndarray, lam: float, weights: np.ndarray, delta: np.ndarray) -> float:
+    def update(self, costs: np.ndarray, lam: float, weights: np.ndarray, delta: np.ndarray,
+               shift: np.ndarray | None = None) -> float:
         """Eqs. 4–5 for the last `rollouts`: weights (K,) and delta (N, 4) into the host arrays;
-        returns the effective sample size 1/Σω² (as `kernels.weighted_update`)."""
-        ess = softmin_weights(costs, float(lam), weights)
+        returns the effective sample size 1/Σω² (as `kernels.softmin_weights`; `shift` the
+        mixture's correction, default none)."""
+        ess = softmin_weights(costs, np.zeros(self.K) if shift is None else shift, float(lam), weights)
+        self.sum(weights, delta)
+        return ess
+
+    def sum(self, weights: np.ndarray, delta: np.ndarray) -> None:
+        """Eq. 5 on the device for the host weights given: delta = Σ_k ω_k δu^k (N, 4)."""
         self._weights.copy_to_device(weights)
         self._launch_partial(self._weights, self._noise, self._chunk, self._partial)
         self._launch_chunks(self._partial, self._delta)
         self._delta.copy_to_host(delta)
-        return ess
 
     def noise(self, out: np.ndarray | None = None) -> np.ndarray:
         """The effective perturbations u − u_nom of the last `rollouts`, (K, N, 4), copied to the host."""

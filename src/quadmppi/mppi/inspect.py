@@ -40,3 +40,18 @@ def last_rollouts(ctrl, count: int = 100, seed: int = 0):
     out = np.empty((len(index), ctrl.config.N + 1, 3))
     rollout_paths(ctrl._P, x0, nominal, ctrl._noise, index, ctrl.config.dt, out)
     return out, ctrl.costs[index]
+
+
+def guide_rollouts(ctrl) -> list[tuple[str, np.ndarray]]:
+    """[(policy name, positions (N+1, 3))] of the last iteration's unperturbed guide rollouts
+    (the first rollout of each guide block, `mppi/guides.py`), re-simulated like `last_rollouts`."""
+    from .guides import GUIDE_NAMES
+
+    if ctrl.last_inputs is None or ctrl._policies.shape[0] == 0:
+        return []
+    x0, nominal = ctrl.last_inputs
+    names = {v: k for k, v in GUIDE_NAMES.items()}
+    index = ctrl._bounds[1:-1].astype(np.int64)
+    out = np.empty((len(index), ctrl.config.N + 1, 3))
+    rollout_paths(ctrl._P, x0, nominal, ctrl._noise, index, ctrl.config.dt, out)
+    return [(names[int(p)], out[i]) for i, p in enumerate(ctrl._policies)]

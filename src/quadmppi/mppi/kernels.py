@@ -9,8 +9,7 @@ from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..model.dynamics import P_SIZE, feasible_input, rk4_step
-from ..world.collision import obstacle_count, segment_in_collision
-from .cost import C_OBS, C_SIZE, input_cost, tracking_cost
+from .cost import C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
@@ -20,8 +19,8 @@ FAST = {"contract", "reassoc", "nsz", "arcp", "afn"}
 COST_CAP = 1e300  # the cost of a rollout whose cost is not finite
 
 LANES = 64  # rollouts per block of the CPU kernel
-R_U, R_PREV, R_COST = 13, 17, 20  # rows of a block: state (13), last input (4), last position (3), cost
-ROWS = 21
+R_U, R_PREV, R_COST, R_CLR = 13, 17, 20, 21  # rows of a block: state (13), last input (4), last position (3),
+ROWS = 22  # cost, the clearance carried from step to step (cost.obstacle_cost)
 
 
 @njit(cache=True, inline="always")
@@ -30,78 +29,127 @@ def _clip(v, lo, hi):
 
 
 @njit(cache=True, inline="always")
-def rollout_one(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs):
-    """Rollout k of `rollout_costs`: writes noise[k] and costs[k] (doc there).
+def component_of(bounds, k):
+    """The sampling component c of rollout k: bounds[c] <= k < bounds[c + 1] (see `rollout_costs`)."""
+    c = 0
+    while c + 2 < bounds.shape[0] and k >= bounds[c + 1]:
+        c += 1
+    return c
 
-    The one body of every rollout kernel: the CPU kernel calls it from its prange loop,
-    the CUDA kernel (`quadmppi.mppi.cuda`) from its thread k, so both run the same maths.
-    It uses only scalars, tuples and numeric array indexing, and so compiles unchanged as
-    CUDA device code (Numba-CUDA compiles a called njit function for the device).
+
+@njit(cache=True, inline="always")
+def rollout_one(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, k, noise, costs, maha):
+    """Rollout k of `rollout_costs`: writes noise[k], costs[k] and maha[k] (doc there).
+
+    The one body of every rollout kernel: the CPU kernel runs the same scalar functions in its
+    lane loop, the CUDA kernel (`quadmppi.mppi.cuda`) calls this from its thread k, so both run
+    the same maths. It uses only scalars, tuples and numeric array indexing, and so compiles
+    unchanged as CUDA device code (Numba-CUDA compiles a called njit function for the device).
     """
-    N = nominal.shape[0]
+    N = means.shape[1]
+    G1 = means.shape[0]
+    c = component_of(bounds, k)
+    z = 0.0 if k == bounds[c] else 1.0  # the first rollout of each component: its mean itself
     x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7], x0[8], x0[9], x0[10], x0[11], x0[12])
     p0, p1, p2, p3 = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
     s = 0.0
+    ca = end_clearance(C, S, F, x[0], x[1], x[2])
+    for g in range(G1):
+        maha[k, g] = 0.0
     for j in range(N):
-        if k == 0:
-            n0 = n1 = n2 = n3 = 0.0
-        else:
-            n0, n1, n2, n3 = normals4(Z, key, k, j, N)
-        u0 = _clip(nominal[j, 0] + std[0] * n0, lo[0], hi[0])
-        u1 = _clip(nominal[j, 1] + std[1] * n1, lo[1], hi[1])
-        u2 = _clip(nominal[j, 2] + std[2] * n2, lo[2], hi[2])
-        u3 = _clip(nominal[j, 3] + std[3] * n3, lo[3], hi[3])
-        noise[k, j, 0] = u0 - nominal[j, 0]
-        noise[k, j, 1] = u1 - nominal[j, 1]
-        noise[k, j, 2] = u2 - nominal[j, 2]
-        noise[k, j, 3] = u3 - nominal[j, 3]
+        n0, n1, n2, n3 = normals4(Z, key, k, j, N)
+        u0 = _clip(means[c, j, 0] + std[0] * n0 * z, lo[0], hi[0])
+        u1 = _clip(means[c, j, 1] + std[1] * n1 * z, lo[1], hi[1])
+        u2 = _clip(means[c, j, 2] + std[2] * n2 * z, lo[2], hi[2])
+        u3 = _clip(means[c, j, 3] + std[3] * n3 * z, lo[3], hi[3])
+        noise[k, j, 0] = u0 - means[0, j, 0]
+        noise[k, j, 1] = u1 - means[0, j, 1]
+        noise[k, j, 2] = u2 - means[0, j, 2]
+        noise[k, j, 3] = u3 - means[0, j, 3]
+        if G1 > 1:
+            for g in range(G1):
+                maha[k, g] += mahalanobis4(u0, u1, u2, u3, means[g, j, 0], means[g, j, 1], means[g, j, 2],
+                                           means[g, j, 3], std)
         fe = feasible_input(P, x[10], x[11], x[12], u0, u1, u2, u3, dt)
         px, py, pz = x[0], x[1], x[2]
         x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
-        if segment_in_collision(S, px, py, pz, x[0], x[1], x[2]):
-            s += C[C_OBS]
+        if has_obstacles(S, Q):
+            cb = end_clearance(C, S, F, x[0], x[1], x[2])
+            s += obstacle_cost(C, S, F, Q, j, px, py, pz, x[0], x[1], x[2], ca, cb)
+            ca = cb
         s += tracking_cost(C, x, ref[j + 1]) + input_cost(C, u0, u1, u2, u3, base[j], p0, p1, p2, p3)
         p0, p1, p2, p3 = u0, u1, u2, u3
     costs[k] = s if math.isfinite(s) else COST_CAP
 
 
-@njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
-def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, key, noise, costs):
-    """Roll out K perturbed copies of `nominal` (N, 4) from x0 and write their costs.
+@njit(cache=True, inline="always")
+def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
+    """‖u − m‖² in units of σ: Σ_i ((u_i − m_i)/σ_i)² (terms with σ_i = 0 left out)."""
+    s = 0.0
+    if std[0] > 0.0:
+        s += ((u0 - m0) / std[0]) ** 2
+    if std[1] > 0.0:
+        s += ((u1 - m1) / std[1]) ** 2
+    if std[2] > 0.0:
+        s += ((u2 - m2) / std[2]) ** 2
+    if std[3] > 0.0:
+        s += ((u3 - m3) / std[3]) ** 2
+    return s
 
-    u_j^k = clip(u_j^nom + σ ⊙ n_j^k, lo, hi) with n from the counter-based generator
-    (rollout 0 is the nominal itself); `noise[k, j]` receives the effective perturbation
-    u_j^k − u_j^nom. Each step makes u feasible (eqs. 8–15), advances one RK4 step of
-    eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R + ‖u_j − u_{j−1}‖²_RΔ,
-    plus c_obs when the motion x_j → x_{j+1} touches an obstacle of the packed scene S
-    (eq. 22; the whole segment is checked, so a fast rollout cannot tunnel through a wall).
-    Every step runs the same scalar functions as `rollout_one`, the CUDA kernel's thread body;
+
+@njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
+def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha):
+    """Roll out K perturbed input sequences from x0 and write their costs.
+
+    The K rollouts are drawn from G+1 components (the mixture of `guides`): rollouts
+    bounds[c] ≤ k < bounds[c+1] sample around means[c] (N, 4), means[0] being the nominal:
+    u_j^k = clip(means[c, j] + σ ⊙ n_j^k, lo, hi) with n from the counter-based generator, and
+    the first rollout of each component is its mean itself. `noise[k, j]` receives u_j^k −
+    u_j^nom (relative to the nominal, as eq. 5 needs); with G ≥ 1, maha[k, c] receives
+    ‖u^k − means[c]‖²_Σ⁻¹ over the horizon (`guides.mixture_shift` turns it into the
+    importance correction). Each step makes u feasible (eqs. 8–15), advances one RK4 step of
+    eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R +
+    ‖u_j − u_{j−1}‖²_RΔ and the obstacle terms of `cost.obstacle_cost` on the motion
+    x_j → x_{j+1} (eq. 22 on the whole segment, so a fast rollout cannot tunnel through a wall,
+    the graded clearance term, and the moving obstacles at their predicted positions: the chord
+    table Q of `world.moving.moving_chords` for this horizon). Every step runs
+    the same scalar functions as `rollout_one`, the CUDA kernel's thread body;
     tests/test_cuda_sim.py checks that both give the same costs and noise.
     """
-    # Blocks of LANES rollouts, one block per thread task. Within a block the state lives in
-    # a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the loop over
-    # lanes — the same scalar model and cost functions as `rollout_one` — has no loads that
-    # may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
+    # Blocks of LANES rollouts of one component, one block per thread task. Within a block the
+    # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
+    # loop over lanes — the same scalar model and cost functions as `rollout_one` — has no loads
+    # that may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
     K = costs.shape[0]
-    N = nominal.shape[0]
+    N = means.shape[1]
+    G1 = means.shape[0]
     Pt = to_fixed_tuple(P, P_SIZE)
     Ct = to_fixed_tuple(C, C_SIZE)
     s0, s1, s2, s3 = std[0], std[1], std[2], std[3]
     l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
     h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
-    n_obs = obstacle_count(S)
-    c_obs = C[C_OBS]
-    blocks = (K + LANES - 1) // LANES
-    for blk in prange(blocks):
-        k0 = blk * LANES
-        n = min(LANES, K - k0)
+    obstacles = has_obstacles(S, Q)
+    # the blocks of each component: component c has ceil(size_c / LANES) of them
+    first = np.zeros(G1 + 1, np.int64)
+    for c in range(G1):
+        first[c + 1] = first[c] + (bounds[c + 1] - bounds[c] + LANES - 1) // LANES
+    for blk in prange(first[G1]):
+        c = 0
+        while blk >= first[c + 1]:
+            c += 1
+        k0 = bounds[c] + (blk - first[c]) * LANES
+        n = min(LANES, bounds[c + 1] - k0)
         W = np.empty((ROWS, LANES))
         D = np.empty((N, 4, LANES))
+        E = np.empty(LANES)
         for i in range(LANES):
             for r in range(13):
                 W[r, i] = x0[r]
             W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
             W[R_COST, i] = 0.0
+        c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2]) if obstacles else 0.0
+        for i in range(LANES):
+            W[R_CLR, i] = c0
         # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
         # from vectorising whatever loop they are in.
         for i in range(n):
@@ -110,19 +158,20 @@ def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, k
                 n0, n1, n2, n3 = normals4(Z, key, k, j, N)
                 D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
         for j in range(N):
-            m0, m1, m2, m3 = nominal[j, 0], nominal[j, 1], nominal[j, 2], nominal[j, 3]
+            m0, m1, m2, m3 = means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3]
+            o0, o1, o2, o3 = means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3]
             bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
             rj = to_fixed_tuple(ref[j + 1], 13)
             for i in range(n):
-                z = 0.0 if k0 + i == 0 else 1.0  # rollout 0: the nominal itself
+                z = 0.0 if k0 + i == bounds[c] else 1.0  # the component's mean itself
                 u0 = _clip(m0 + s0 * D[j, 0, i] * z, l0, h0)
                 u1 = _clip(m1 + s1 * D[j, 1, i] * z, l1, h1)
                 u2 = _clip(m2 + s2 * D[j, 2, i] * z, l2, h2)
                 u3 = _clip(m3 + s3 * D[j, 3, i] * z, l3, h3)
-                D[j, 0, i] = u0 - m0
-                D[j, 1, i] = u1 - m1
-                D[j, 2, i] = u2 - m2
-                D[j, 3, i] = u3 - m3
+                D[j, 0, i] = u0 - o0
+                D[j, 1, i] = u1 - o1
+                D[j, 2, i] = u2 - o2
+                D[j, 3, i] = u3 - o3
                 x = (W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i], W[7, i], W[8, i], W[9, i],
                      W[10, i], W[11, i], W[12, i])
                 W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = x[0], x[1], x[2]
@@ -133,37 +182,53 @@ def rollout_costs(P, C, S, Z, x0, nominal, base, u_prev, ref, std, lo, hi, dt, k
                 W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
                 W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
                 W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
-            if n_obs > 0:  # eq. 22 on the motion of this step (branchy: kept out of the lane loop)
+            if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
+                for i in range(n):  # the field at the steps' ends: one branch-free loop (vectorises)
+                    E[i] = end_clearance(C, S, F, W[0, i], W[1, i], W[2, i])
                 for i in range(n):
-                    if segment_in_collision(S, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
-                                            W[0, i], W[1, i], W[2, i]):
-                        W[R_COST, i] += c_obs
+                    W[R_COST, i] += obstacle_cost(C, S, F, Q, j, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
+                                                  W[0, i], W[1, i], W[2, i], W[R_CLR, i], E[i])
+                    W[R_CLR, i] = E[i]
+        if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
+            for g in range(G1):
+                for i in range(n):
+                    maha[k0 + i, g] = 0.0
+                for j in range(N):
+                    for m in range(4):
+                        if std[m] > 0.0:
+                            d = means[g, j, m] - means[0, j, m]
+                            r = 1.0 / std[m]
+                            for i in range(n):
+                                e = (D[j, m, i] - d) * r
+                                maha[k0 + i, g] += e * e
         for i in range(n):
             k = k0 + i
             for j in range(N):
                 noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
                 noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
-            c = W[R_COST, i]
-            costs[k] = c if math.isfinite(c) else COST_CAP
+            cst = W[R_COST, i]
+            costs[k] = cst if math.isfinite(cst) else COST_CAP
 
 
 @njit(cache=True)
-def softmin_weights(costs, lam, weights):
-    """Eq. 4: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S, written to `weights`.
+def softmin_weights(costs, shift, lam, weights):
+    """Eq. 4 with the mixture's importance correction: ω_k ∝ exp(−S_k/λ − shift_k), Σω = 1.
 
-    Serial over k in a fixed order. A NaN or infinite cost counts as COST_CAP, so a
-    non-finite rollout gets no weight and all of them non-finite still give finite weights.
-    Returns the effective sample size 1/Σω².
+    shift (K,) is `guides.mixture_shift` (all zeros without guides: then ω_k =
+    exp(−(S_k − ρ)/λ)/η with ρ = min S, eq. 4 exactly). Serial over k in a fixed order. A NaN
+    or infinite cost counts as COST_CAP, so a non-finite rollout gets no weight and all of them
+    non-finite still give finite weights. Returns the effective sample size 1/Σω².
     """
     K = costs.shape[0]
-    rho = COST_CAP
-    for k in range(K):
-        if costs[k] < rho:
-            rho = costs[k]
-    eta = 0.0
+    top = -math.inf
     for k in range(K):
         c = costs[k] if costs[k] < COST_CAP else COST_CAP  # also catches NaN
-        w = math.exp(-(c - rho) / lam)
+        z = -c / lam - shift[k]
+        weights[k] = z
+        top = z if z > top else top
+    eta = 0.0
+    for k in range(K):
+        w = math.exp(weights[k] - top)
         weights[k] = w
         eta += w
     ess = 0.0
@@ -174,14 +239,49 @@ def softmin_weights(costs, lam, weights):
 
 
 @njit(cache=True)
-def weighted_update(costs, noise, lam, weights, delta):
-    """Eqs. 4–5: ω_k = exp(−(S_k − ρ)/λ)/η with ρ = min S; delta = Σ_k ω_k δu^k.
+def adapt_temperature(costs, shift, lam, target, lam_min, lam_max, weights):
+    """The temperature λ ∈ [lam_min, lam_max] whose weights (`softmin_weights`) have an effective
+    sample size within 25 % of `target`, searched from the last λ: the ESS grows with λ, so λ is
+    multiplied by 4 (or divided) until the target is bracketed, then the bracket is bisected in
+    log λ — at most 10 weightings. Leaves the weights of the λ returned; returns (λ, ESS)."""
+    ess = softmin_weights(costs, shift, lam, weights)
+    lo_ok, hi_ok = 0.8 * target, 1.25 * target
+    if lo_ok <= ess <= hi_ok:
+        return lam, ess
+    a = b = lam
+    n = 1
+    if ess < lo_ok:  # λ too low: raise it until the ESS passes the target
+        while ess < lo_ok and b < lam_max and n < 6:
+            a = b
+            b = min(4.0 * b, lam_max)
+            ess = softmin_weights(costs, shift, b, weights)
+            n += 1
+        lam = b
+    else:
+        while ess > hi_ok and a > lam_min and n < 6:
+            b = a
+            a = max(0.25 * a, lam_min)
+            ess = softmin_weights(costs, shift, a, weights)
+            n += 1
+        lam = a
+    if (ess < lo_ok and lam >= lam_max) or (ess > hi_ok and lam <= lam_min):
+        return lam, ess  # the target lies beyond a bound: held at it
+    while not (lo_ok <= ess <= hi_ok) and n < 10 and b > a:
+        lam = math.sqrt(a * b)
+        ess = softmin_weights(costs, shift, lam, weights)
+        n += 1
+        if ess < lo_ok:
+            a = lam
+        else:
+            b = lam
+    return lam, ess
 
-    Serial over k in a fixed order, so the sum is the same whatever the thread count.
-    Returns the effective sample size 1/Σω².
-    """
+
+@njit(cache=True)
+def weighted_sum(weights, noise, delta):
+    """Eq. 5: delta = Σ_k ω_k δu^k, serial over k in a fixed order (the same sum whatever the
+    thread count)."""
     K, N, M = noise.shape
-    ess = softmin_weights(costs, lam, weights)
     for j in range(N):
         for m in range(M):
             delta[j, m] = 0.0
@@ -191,4 +291,13 @@ def weighted_update(costs, noise, lam, weights, delta):
             for j in range(N):
                 for m in range(M):
                     delta[j, m] += w * noise[k, j, m]
+
+
+@njit(cache=True)
+def weighted_update(costs, noise, lam, weights, delta):
+    """Eqs. 4–5 without guides or adaptation: ω_k = exp(−(S_k − ρ)/λ)/η, delta = Σ_k ω_k δu^k.
+
+    Returns the effective sample size 1/Σω²."""
+    ess = softmin_weights(costs, np.zeros(costs.shape[0]), lam, weights)
+    weighted_sum(weights, noise, delta)
     return ess

@@ -26,7 +26,8 @@ os.umask(_UMASK)
 
 DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
 
-_ARRAYS = ("t", "state", "reference", "command", "compute_time", "plant_force", "thrust_efficiency", "estimate")
+_ARRAYS = ("t", "state", "reference", "command", "compute_time", "plant_force", "thrust_efficiency", "estimate", "ess",
+           "temperature")
 _SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions", "min_clearance",
             "control_period")
 
@@ -41,7 +42,10 @@ class FlightLog:
     the period's last plant step; thrust_efficiency: steady thrust / commanded (rotors ×
     battery) in that step;
     estimate [fx, fy, fz N world, η]: the controller's disturbance estimate after `step`
-    (its extra force at the true velocity and its thrust scale; NaN when it has none).
+    (its extra force at the true velocity and its thrust scale; NaN when it has none);
+    ess: the effective sample size of the period's rollout weights (1/Σw², the controller's
+    `last_ess` after `step`) and temperature: the λ those weights used (`last_lambda`),
+    both NaN for a controller without them (and in logs written before they existed).
     """
 
     t: np.ndarray  # (n,) s
@@ -61,10 +65,13 @@ class FlightLog:
     plant_force: np.ndarray | None = None  # (n, 3) N, world (NaN when unknown)
     thrust_efficiency: np.ndarray | None = None  # (n,)
     estimate: np.ndarray | None = None  # (n, 4): force N world (3), thrust scale
+    ess: np.ndarray | None = None  # (n,) effective sample size of the rollout weights (NaN: none)
+    temperature: np.ndarray | None = None  # (n,) λ of the rollout weights (NaN: none)
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.t))
-        for name, shape in (("plant_force", (n, 3)), ("thrust_efficiency", (n,)), ("estimate", (n, 4))):
+        for name, shape in (("plant_force", (n, 3)), ("thrust_efficiency", (n,)), ("estimate", (n, 4)), ("ess", (n,)),
+                            ("temperature", (n,))):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.full(shape, np.nan))
         for name in _ARRAYS:
@@ -73,7 +80,7 @@ class FlightLog:
             object.__setattr__(self, name, a)
         for name, shape in (("state", (n, 13)), ("reference", (n, 13)), ("command", (n, 4)),
                             ("compute_time", (n,)), ("plant_force", (n, 3)), ("thrust_efficiency", (n,)),
-                            ("estimate", (n, 4))):
+                            ("estimate", (n, 4)), ("ess", (n,)), ("temperature", (n,))):
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name}: shape {getattr(self, name).shape}, expected {shape}")
 
@@ -144,7 +151,8 @@ class FlightLog:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "FlightLog":
         with np.load(Path(path), allow_pickle=False) as z:
-            kw = {k: z[k] for k in _ARRAYS if k in z.files}  # logs of older versions lack the disturbance columns
+            # logs of older versions lack the disturbance columns, ess and temperature (NaN then)
+            kw = {k: z[k] for k in _ARRAYS if k in z.files}
             kw.update({k: z[k].item() for k in _SCALARS})
         return cls(**kw)
 
@@ -158,6 +166,14 @@ def count_entries(inside: np.ndarray) -> int:
     if inside.size == 0:
         return 0
     return int(inside[0]) + int(np.count_nonzero(inside[1:] & ~inside[:-1]))
+
+
+def _scalar(value) -> float:
+    """A controller's diagnostic as a float (NaN when absent or not a number)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def _make_plant(plant) -> Plant:
@@ -179,7 +195,11 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     scene: None, or a `Scene` (anything with `collides(points (n, 3)) -> bool (n,)` and
     `clearance(points) -> (n,)`): the plant's body, a ball of the scene's vehicle radius, is
     checked at every 1 kHz plant step; `collisions` counts entries into an obstacle and
-    `min_clearance` is the least clearance along that path.
+    `min_clearance` is the least clearance along that path. A scene with moving obstacles
+    (`scene.has_moving`) is asked at the true time of each plant step's end point,
+    t_k + (i + 1)·plant dt, as `collides(points, t=times)` and `clearance(points, t=times)`.
+    The log's `ess` and `temperature` are the controller's `last_ess` and `last_lambda`
+    after each `step` (NaN when it has none).
     The run stops early, marked `diverged`, when the state turns non-finite or the
     position error exceeds 25 m. `seed` seeds the estimate's white noise, the plant's
     turbulence and the estimator's coloured noise and bias.
@@ -209,12 +229,17 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     plant_force = np.empty((n, 3))
     efficiency = np.empty(n)
     estimate = np.full((n, 4), np.nan)
+    ess = np.full(n, np.nan)
+    temperature = np.full(n, np.nan)
     observer = hasattr(controller, "disturbance")  # MPPIController: its observer's estimate
     mass = getattr(getattr(controller, "vehicle", None), "mass", veh.mass)
     diverged = False
     count = 0
     collides = getattr(scene, "collides", None)
     path = [] if callable(collides) else None
+    path_t: list[np.ndarray] = []
+    timed = bool(getattr(scene, "has_moving", False))
+    plant_dt = float(pl.params.dt)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -230,6 +255,8 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             compute[k] = time.perf_counter() - c0
             u = cmd.as_array() if hasattr(cmd, "as_array") else np.asarray(cmd, dtype=np.float64)
             commands[k] = u
+            ess[k] = _scalar(getattr(controller, "last_ess", None))
+            temperature[k] = _scalar(getattr(controller, "last_lambda", None))
             if observer:
                 d = controller.disturbance
                 if d is not None:
@@ -240,7 +267,9 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             plant_force[k] = pl.aero_force
             efficiency[k] = pl.thrust_efficiency
             if path is not None:
-                path.append(pl.path)
+                fine = pl.path
+                path.append(fine)
+                path_t.append(t + plant_dt * np.arange(1, fine.shape[0] + 1))
             if bar is not None:
                 bar.update(1)
             if not np.all(np.isfinite(x)) or np.linalg.norm(x[0:3] - ref_state[k + 1, 0:3]) > DIVERGENCE_DISTANCE:
@@ -254,10 +283,11 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     collisions, min_clearance = 0, math.inf
     if path:
         fine = np.concatenate(path)
-        collisions = count_entries(collides(fine))
+        kw = {"t": np.concatenate(path_t)} if timed else {}
+        collisions = count_entries(collides(fine, **kw))
         clearance = getattr(scene, "clearance", None)
         if callable(clearance):
-            min_clearance = float(np.min(clearance(fine)))
+            min_clearance = float(np.min(clearance(fine, **kw)))
     return FlightLog(
         t=times[:count].copy(),
         state=states,
@@ -276,4 +306,6 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
         plant_force=plant_force[:count],
         thrust_efficiency=efficiency[:count],
         estimate=estimate[:count],
+        ess=ess[:count],
+        temperature=temperature[:count],
     )

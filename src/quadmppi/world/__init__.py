@@ -5,18 +5,28 @@
     scene.collides(points)                  # (n, 3) -> bool (n,): vehicle ball touches an obstacle
     scene.clearance(points)                 # (n, 3) -> (n,) m
     S = scene.packed()                      # arrays for kernels: collision.point_in_collision(S, x, y, z)
+
+Scenes with moving obstacles (`scene.has_moving`) take the time: `scene.collides(points, t)`,
+`scene.clearance(points, t)`, `scene.segment_collides(p0, p1, t0, t1)`; their moving part is
+`scene.moving_packed()` for the kernels of `quadmppi.world.moving`.
 """
 from __future__ import annotations
 
 import os
 
-from . import collision, scenes
+from . import collision, moving, scenes
 from .collision import clearance, point_in_collision, segment_in_collision
-from .scene import Box, Cylinder, FieldError, Scene, Sphere, VoxelGrid, Wall, Window
+from .moving import moving_centre, moving_clearance, moving_count, moving_point_hit, moving_segment_hit
+from .scene import (
+    Box, Cylinder, FieldError, Motion, PathMotion, PendulumMotion, Scene, SinusoidMotion, Sphere, VelocityMotion,
+    VoxelGrid, Wall, Window,
+)
 
 __all__ = [
-    "Box", "Cylinder", "FieldError", "Scene", "Sphere", "VoxelGrid", "Wall", "Window", "clearance",
-    "collision", "load_scene", "point_in_collision", "scenes", "segment_in_collision",
+    "Box", "Cylinder", "FieldError", "Motion", "PathMotion", "PendulumMotion", "Scene", "SinusoidMotion", "Sphere",
+    "VelocityMotion", "VoxelGrid", "Wall", "Window", "clearance", "collision", "load_scene", "moving",
+    "moving_centre", "moving_clearance", "moving_count", "moving_point_hit", "moving_segment_hit",
+    "point_in_collision", "scenes", "segment_in_collision",
 ]
 
 

@@ -3,8 +3,11 @@
 A `Scene` holds spheres, vertical cylinders, oriented boxes, walls with rectangular
 windows and one voxel occupancy grid, plus the vehicle radius r that inflates them all:
 the vehicle, a ball of radius r, collides iff its centre is within r of an obstacle.
-`scene.packed()` is the tuple of plain arrays the kernels take (layout in `collision`);
-`collides`, `clearance` and `segment_collides` are the same queries, vectorised on the host.
+Spheres and cylinders may move (a `Motion`: velocity, path, sinusoid, pendulum).
+`scene.packed()` is the tuple of plain arrays the kernels take for the static obstacles
+(layout in `collision`), `scene.moving_packed()` the moving ones (layout in `moving`);
+`collides`, `clearance` and `segment_collides` are the same queries, vectorised on the host,
+at a time t when the scene has moving obstacles.
 The TOML format is documented in docs/scenes.md.
 """
 from __future__ import annotations
@@ -22,8 +25,10 @@ from typing import Any, Iterable
 import numpy as np
 
 from . import collision as col
+from . import moving as mov
 
-__all__ = ["Box", "Cylinder", "FieldError", "Scene", "Sphere", "VoxelGrid", "Wall", "Window"]
+__all__ = ["Box", "Cylinder", "FieldError", "Motion", "PathMotion", "PendulumMotion", "Scene", "SinusoidMotion",
+           "Sphere", "VelocityMotion", "VoxelGrid", "Wall", "Window"]
 
 DEFAULT_VEHICLE_RADIUS = 0.25  # m
 DEFAULT_WALL_THICKNESS = 0.2  # m
@@ -102,38 +107,360 @@ def _frozen(arr: np.ndarray) -> np.ndarray:
     return arr
 
 
+# ---------------------------------------------------------------- motion
+_POSITION_TOL = 1e-6  # m, a pendulum sphere's given centre vs its bob at t = 0
+_CLOSED_TOL = 1e-9  # m, a looped path's last point vs its first
+
+
+def _triple(name: str, value: Any, what: str, unit: str, ge: float | None = None) -> np.ndarray:
+    """One finite number (the same on x, y, z) or 3 of them, as a read-only (3,) array."""
+    bound = f" >= {ge:g}" if ge is not None else ""
+    allowed = f"must be a finite number or 3 finite numbers {what}{bound} [{unit}]"
+    if _is_number(value):
+        if not math.isfinite(float(value)) or (ge is not None and not float(value) >= ge):
+            raise _bad(name, value, allowed)
+        return _frozen(np.full(3, float(value)))
+    try:
+        arr = _vector(name, value, 3, what)
+    except FieldError:
+        raise _bad(name, value, allowed) from None
+    if ge is not None and not (arr >= ge).all():
+        raise _bad(name, value, allowed)
+    return arr
+
+
+def _num(v: float) -> str:
+    return repr(float(v))
+
+
+def _arr(a) -> str:
+    return "[" + ", ".join(_num(v) for v in np.asarray(a).reshape(-1)) + "]"
+
+
+def _one_or_three(a: np.ndarray) -> str:
+    return _num(a[0]) if a[0] == a[1] == a[2] else _arr(a)
+
+
+class Motion:
+    """An obstacle's motion: the offset o(t) [m] added to its `centre` (docs/scenes.md).
+
+    Subclasses: `VelocityMotion`, `PathMotion`, `SinusoidMotion`, `PendulumMotion`. Each has
+    `offset(t)` ((..., 3) for t of shape (...)), the TOML inline table `to_toml()`, and what
+    the segment test needs (`accel_bound`, `span`; see `quadmppi.world.moving`).
+    """
+
+    type: str = ""
+    code: int = -1
+
+    def offset(self, t) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def accel_bound(self) -> float:
+        """A ≥ sup ‖o''(t)‖ [m/s²]: the chord of the motion over Δt misses it by ≤ A Δt²/8."""
+        return 0.0
+
+    def span(self) -> float:
+        """D ≥ ‖o(t) − o(t')‖ for all t, t' [m] (inf when unbounded)."""
+        return math.inf
+
+    def params(self, knot_offset: int) -> list[float]:  # pragma: no cover - abstract
+        """The parameter columns of `moving_packed()`'s row (knot_offset: where its knots go)."""
+        raise NotImplementedError
+
+    def knots(self) -> np.ndarray:
+        """Rows [t, dx, dy, dz] of the knot array (path motions only)."""
+        return np.zeros((0, 4))
+
+    def fields(self) -> list[tuple[str, str]]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def to_toml(self) -> str:
+        """The inline TOML table, e.g. ``{ type = "velocity", velocity = [1.0, 0.0, 0.0] }``."""
+        return "{ " + ", ".join([f'type = "{self.type}"'] + [f"{k} = {v}" for k, v in self.fields()]) + " }"
+
+
+@dataclass(frozen=True, eq=False)
+class VelocityMotion(Motion):
+    """o(t) = v t: straight on at constant velocity."""
+
+    velocity: np.ndarray  # (3,) m/s
+    type = "velocity"
+    code = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "velocity", _vector("velocity", self.velocity, 3, "[vx, vy, vz] [m/s]"))
+
+    def offset(self, t) -> np.ndarray:
+        return np.multiply.outer(np.asarray(t, dtype=np.float64), self.velocity)
+
+    def params(self, knot_offset: int) -> list[float]:
+        return [*self.velocity]
+
+    def fields(self) -> list[tuple[str, str]]:
+        return [("velocity", _arr(self.velocity))]
+
+
+_REPEATS = ("loop", "reverse", "hold")
+
+
+@dataclass(frozen=True, eq=False)
+class PathMotion(Motion):
+    """o(t) piecewise-linear through `points` (n, 3) [m] at `times` (n,) [s] (0 = times[0] < …);
+    after times[-1] = T: `repeat` "loop" (period T; points[-1] must equal points[0]),
+    "reverse" (back and forth, period 2T) or "hold" (stays at points[-1]; before 0 at points[0])."""
+
+    times: np.ndarray
+    points: np.ndarray
+    repeat: str = "hold"
+    type = "path"
+    code = 1
+
+    def __post_init__(self) -> None:
+        allowed = "must be 2 or more finite numbers, the first 0, strictly increasing [s]"
+        try:
+            ok = np.ndim(self.times) == 1 and all(_is_number(v) for v in np.asarray(self.times, dtype=object))
+            t = np.array(self.times, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise _bad("times", self.times, allowed) from None
+        if not ok or t.shape[0] < 2 or not np.isfinite(t).all() or t[0] != 0.0 or not (np.diff(t) > 0).all():
+            raise _bad("times", self.times, allowed)
+        n = t.shape[0]
+        pts = self.points
+        if not isinstance(pts, (list, tuple, np.ndarray)) or len(pts) != n:
+            raise _bad("points", pts, f"must be {n} offsets [dx, dy, dz] [m], one per time")
+        p = np.stack([_vector(f"points[{j}]", q, 3, "[dx, dy, dz] [m]") for j, q in enumerate(pts)])
+        if self.repeat not in _REPEATS:
+            raise _bad("repeat", self.repeat, 'must be "loop", "reverse" or "hold"')
+        if self.repeat == "loop" and not np.allclose(p[-1], p[0], rtol=0.0, atol=_CLOSED_TOL):
+            raise _bad(f"points[{n - 1}]", p[-1], f'must equal points[0] = {p[0].tolist()} with repeat = "loop" '
+                       "(a closed path: the obstacle may not jump)")
+        object.__setattr__(self, "times", _frozen(t))
+        object.__setattr__(self, "points", _frozen(p))
+
+    @property
+    def period(self) -> float:
+        """T = times[-1] [s]."""
+        return float(self.times[-1])
+
+    def local_time(self, t) -> np.ndarray:
+        """The time u ∈ [0, T] on the knots at time t."""
+        t = np.asarray(t, dtype=np.float64)
+        T = self.period
+        if self.repeat == "loop":
+            u = t - T * np.floor(t / T)
+        elif self.repeat == "reverse":
+            w = t - 2 * T * np.floor(t / (2 * T))
+            u = np.where(w <= T, w, 2 * T - w)
+        else:
+            u = t
+        return np.clip(u, 0.0, T)
+
+    def offset(self, t) -> np.ndarray:
+        u = self.local_time(t)
+        return np.stack([np.interp(u, self.times, self.points[:, i]) for i in range(3)], axis=-1)
+
+    def params(self, knot_offset: int) -> list[float]:
+        return [float(knot_offset), float(len(self.times)), float(_REPEATS.index(self.repeat)), self.period]
+
+    def knots(self) -> np.ndarray:
+        return np.column_stack([self.times, self.points])
+
+    def fields(self) -> list[tuple[str, str]]:
+        return [("times", _arr(self.times)), ("points", "[" + ", ".join(_arr(q) for q in self.points) + "]"),
+                ("repeat", f'"{self.repeat}"')]
+
+
+@dataclass(frozen=True, eq=False)
+class SinusoidMotion(Motion):
+    """o_i(t) = a_i sin(2π f_i t + φ_i); frequency and phase a number (every axis) or 3."""
+
+    amplitude: np.ndarray  # (3,) m
+    frequency: Any  # Hz, >= 0: a number or (3,)
+    phase: Any = 0.0  # rad: a number or (3,)
+    type = "sinusoid"
+    code = 2
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "amplitude", _vector("amplitude", self.amplitude, 3, "[ax, ay, az] [m]"))
+        object.__setattr__(self, "frequency", _triple("frequency", self.frequency, "[fx, fy, fz]", "Hz", ge=0.0))
+        object.__setattr__(self, "phase", _triple("phase", self.phase, "[φx, φy, φz]", "rad"))
+
+    @property
+    def omega(self) -> np.ndarray:
+        """2π f [rad/s] per axis."""
+        return 2.0 * math.pi * self.frequency
+
+    def offset(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        return self.amplitude * np.sin(np.multiply.outer(t, self.omega) + self.phase)
+
+    def accel_bound(self) -> float:
+        return float(np.linalg.norm(np.abs(self.amplitude) * self.omega ** 2))
+
+    def span(self) -> float:
+        return 2.0 * float(np.linalg.norm(self.amplitude))
+
+    def params(self, knot_offset: int) -> list[float]:
+        return [*self.amplitude, *self.omega, *self.phase]
+
+    def fields(self) -> list[tuple[str, str]]:
+        out = [("amplitude", _arr(self.amplitude)), ("frequency", _one_or_three(self.frequency))]
+        if self.phase.any():
+            out.append(("phase", _one_or_three(self.phase)))
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class PendulumMotion(Motion):
+    """A bob on a rigid pendulum: q(t) = pivot + L (sin θ cos α, sin θ sin α, −cos θ),
+    θ = θ0 sin(2π t / T + φ), swinging in the vertical plane of azimuth α. The offset is
+    o(t) = q(t) − q(0); a sphere on a pendulum is the bob (its centre is q(0))."""
+
+    pivot: np.ndarray  # (3,) m
+    length: float  # L, m
+    amplitude: float  # θ0, rad, in [0, π]
+    period: float  # T, s
+    azimuth: float = 0.0  # α, rad
+    phase: float = 0.0  # φ, rad
+    type = "pendulum"
+    code = 3
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pivot", _vector("pivot", self.pivot, 3, "[x, y, z] [m]"))
+        object.__setattr__(self, "length", _real("length", self.length, gt=0.0))
+        th = _real("amplitude", self.amplitude, ge=0.0, unit="rad")
+        if th > math.pi:
+            raise _bad("amplitude", self.amplitude, "must be a finite number in [0, π] [rad]")
+        object.__setattr__(self, "amplitude", th)
+        object.__setattr__(self, "period", _real("period", self.period, gt=0.0, unit="s"))
+        object.__setattr__(self, "azimuth", _real("azimuth", self.azimuth, unit="rad"))
+        object.__setattr__(self, "phase", _real("phase", self.phase, unit="rad"))
+
+    @property
+    def omega(self) -> float:
+        return 2.0 * math.pi / self.period
+
+    def angle(self, t) -> np.ndarray:
+        """θ(t) [rad]."""
+        return self.amplitude * np.sin(self.omega * np.asarray(t, dtype=np.float64) + self.phase)
+
+    def position(self, t) -> np.ndarray:
+        """q(t) (..., 3) [m], the bob."""
+        th = self.angle(t)
+        s = np.sin(th)
+        return self.pivot + self.length * np.stack(
+            [s * math.cos(self.azimuth), s * math.sin(self.azimuth), -np.cos(th)], axis=-1)
+
+    @property
+    def bob0(self) -> np.ndarray:
+        """q(0) [m]."""
+        return self.position(0.0)
+
+    def offset(self, t) -> np.ndarray:
+        return self.position(t) - self.bob0
+
+    def accel_bound(self) -> float:
+        # ‖q''‖ = L √(θ''² + θ'⁴) ≤ L θ0 ω² √(1 + θ0²)
+        th = self.amplitude
+        return self.length * th * self.omega ** 2 * math.sqrt(1.0 + th * th)
+
+    def span(self) -> float:
+        th = self.amplitude
+        return 2.0 * self.length * (math.sin(th) if th <= math.pi / 2 else 1.0)
+
+    def params(self, knot_offset: int) -> list[float]:
+        return [*self.pivot, self.length, self.amplitude, self.omega, self.azimuth, self.phase, *self.bob0]
+
+    def fields(self) -> list[tuple[str, str]]:
+        out = [("pivot", _arr(self.pivot)), ("length", _num(self.length)), ("amplitude", _num(self.amplitude)),
+               ("period", _num(self.period))]
+        if self.azimuth != 0.0:
+            out.append(("azimuth", _num(self.azimuth)))
+        if self.phase != 0.0:
+            out.append(("phase", _num(self.phase)))
+        return out
+
+
+_MOTIONS: dict[str, type] = {"velocity": VelocityMotion, "path": PathMotion, "sinusoid": SinusoidMotion,
+                             "pendulum": PendulumMotion}
+
+
+def _check_motion(obj: Any) -> Motion | None:
+    m = obj.motion
+    if m is not None and not isinstance(m, Motion):
+        raise _bad("motion", m, "must be a VelocityMotion, PathMotion, SinusoidMotion, PendulumMotion or None")
+    return m
+
+
 # ---------------------------------------------------------------- primitives
 @dataclass(frozen=True, eq=False)
 class Sphere:
-    """Ball ‖p − centre‖ ≤ radius."""
+    """Ball ‖p − c(t)‖ ≤ radius, c(t) = centre + motion.offset(t) (centre when static).
 
-    centre: np.ndarray  # (3,) m
+    With a `PendulumMotion` the sphere is the bob: centre may be None (it is then the bob at
+    t = 0) and, when given, must be that position (within 1 µm; it is stored exactly so)."""
+
+    centre: np.ndarray | None  # (3,) m
     radius: float  # m
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "centre", _vector("centre", self.centre, 3, "[x, y, z] [m]"))
+        m = _check_motion(self)
+        if isinstance(m, PendulumMotion):
+            q0 = m.bob0
+            if self.centre is not None:
+                c = _vector("centre", self.centre, 3, "[x, y, z] [m]")
+                if not np.linalg.norm(c - q0) <= _POSITION_TOL:
+                    raise _bad("centre", c, f"must be the pendulum's bob at t = 0, {q0.tolist()} [m], or be "
+                               "left out")
+            object.__setattr__(self, "centre", _frozen(q0))
+        else:
+            object.__setattr__(self, "centre", _vector("centre", self.centre, 3, "[x, y, z] [m]"))
         object.__setattr__(self, "radius", _real("radius", self.radius, gt=0.0))
 
     def row(self) -> list[float]:
         return [*self.centre, self.radius]
 
+    def centre_at(self, t) -> np.ndarray:
+        """c(t) (..., 3) [m] for t of shape (...)."""
+        t = np.asarray(t, dtype=np.float64)
+        if self.motion is None:
+            return np.broadcast_to(self.centre, t.shape + (3,)).copy()
+        return self.centre + self.motion.offset(t)
+
+    def at(self, t: float) -> "Sphere":
+        """The static sphere where this one is at time t [s]."""
+        return self if self.motion is None else Sphere(self.centre_at(float(t)), self.radius)
+
 
 @dataclass(frozen=True, eq=False)
 class Cylinder:
-    """Vertical pillar: ‖(x, y) − centre‖ ≤ radius, z_min ≤ z ≤ z_max."""
+    """Vertical pillar: ‖(x, y) − centre‖ ≤ radius, z_min ≤ z ≤ z_max (at t = 0 when it moves).
+
+    A moving cylinder stays vertical: at time t its axis is centre + (ox, oy) and its ends
+    z_min + oz, z_max + oz, with o = motion.offset(t)."""
 
     centre: np.ndarray  # (2,) m, axis position (x, y)
     radius: float  # m
     z_max: float  # m
     z_min: float = 0.0  # m
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:
+        _check_motion(self)
         object.__setattr__(self, "centre", _vector("centre", self.centre, 2, "[x, y] [m]"))
         object.__setattr__(self, "radius", _real("radius", self.radius, gt=0.0))
         _heights(self)
 
     def row(self) -> list[float]:
         return [*self.centre, self.radius, self.z_min, self.z_max]
+
+    def at(self, t: float) -> "Cylinder":
+        """The static cylinder where this one is at time t [s]."""
+        if self.motion is None:
+            return self
+        o = self.motion.offset(float(t))
+        return Cylinder(self.centre + o[:2], self.radius, z_max=self.z_max + o[2], z_min=self.z_min + o[2])
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -420,9 +747,22 @@ _KINDS: dict[str, tuple[str, type]] = {  # TOML array name -> (Scene field, clas
 }
 # TOML keys per obstacle type: key -> (required, what is allowed)
 _SCHEMA: dict[str, dict[str, tuple[bool, str]]] = {
-    "sphere": {"centre": (True, "[x, y, z] [m]"), "radius": (True, "a number > 0 [m]")},
+    "sphere": {"centre": (False, "[x, y, z] [m]"), "radius": (True, "a number > 0 [m]"),
+               "motion": (False, "a table {type = ...}")},
     "cylinder": {"centre": (True, "[x, y] [m] of the axis"), "radius": (True, "a number > 0 [m]"),
-                 "z_max": (True, "a number > z_min [m]"), "z_min": (False, "a number [m], default 0")},
+                 "z_max": (True, "a number > z_min [m]"), "z_min": (False, "a number [m], default 0"),
+                 "motion": (False, "a table {type = ...}")},
+    "motion.velocity": {"type": (True, '"velocity"'), "velocity": (True, "[vx, vy, vz] [m/s]")},
+    "motion.path": {"type": (True, '"path"'), "times": (True, "[0, t1, ...] strictly increasing [s]"),
+                    "points": (True, "an array of offsets [dx, dy, dz] [m], one per time"),
+                    "repeat": (False, '"loop", "reverse" or "hold", default "hold"')},
+    "motion.sinusoid": {"type": (True, '"sinusoid"'), "amplitude": (True, "[ax, ay, az] [m]"),
+                        "frequency": (True, "a number or [fx, fy, fz] >= 0 [Hz]"),
+                        "phase": (False, "a number or [φx, φy, φz] [rad], default 0")},
+    "motion.pendulum": {"type": (True, '"pendulum"'), "pivot": (True, "[x, y, z] [m]"),
+                        "length": (True, "a number > 0 [m]"), "amplitude": (True, "a number in [0, π] [rad]"),
+                        "period": (True, "a number > 0 [s]"), "azimuth": (False, "a number [rad], default 0"),
+                        "phase": (False, "a number [rad], default 0")},
     "box": {"centre": (True, "[x, y, z] [m]"), "half_extents": (True, "[hx, hy, hz] > 0 [m]"),
             "yaw": (False, "a number [rad]"), "rotation": (False, "a 3×3 rotation matrix, rows")},
     "wall": {"start": (True, "[x, y] [m]"), "end": (True, "[x, y] [m]"), "z_max": (True, "a number > z_min [m]"),
@@ -457,9 +797,33 @@ def _keys(table: Any, where: str, kind: str) -> dict:
     return table
 
 
+def _motion(table: Any) -> Motion:
+    """A motion from its TOML table (errors name fields under ``motion``)."""
+    if not isinstance(table, dict):
+        raise _bad("motion", table, "must be a table {type = ...}")
+    kinds = ", ".join(f'"{k}"' for k in _MOTIONS)
+    if "type" not in table:
+        raise FieldError("motion.type", f": missing; required: one of {kinds}")
+    kind = table["type"]
+    if kind not in _MOTIONS:
+        raise _bad("motion.type", kind, f"must be one of {kinds}")
+    _keys(table, "motion", f"motion.{kind}")
+    try:
+        return _MOTIONS[kind](**{k: v for k, v in table.items() if k != "type"})
+    except FieldError as e:
+        raise e.within("motion") from None
+
+
 def _obstacle(kind: str, t: dict, where: str):
     _keys(t, where, kind)
     try:
+        if kind in ("sphere", "cylinder") and "motion" in t:
+            t = {**t, "motion": _motion(t["motion"])}
+        if kind == "sphere" and "centre" not in t:
+            if not isinstance(t.get("motion"), PendulumMotion):
+                raise FieldError("centre", ": missing; required: [x, y, z] [m] (optional only with a pendulum "
+                                 "motion)")
+            t = {**t, "centre": None}
         if kind == "box":
             if "yaw" in t and "rotation" in t:
                 raise FieldError("rotation", ": give either yaw or rotation, not both")
@@ -581,24 +945,75 @@ class Scene:
         """A copy with fields changed (validated again), e.g. ``scene.replace(vehicle_radius=0.4)``."""
         return dataclasses.replace(self, **changes)
 
+    # -- moving obstacles -------------------------------------------------------------
+    @property
+    def has_moving(self) -> bool:
+        """Whether a sphere or cylinder has a motion."""
+        return any(o.motion is not None for o in (*self.spheres, *self.cylinders))
+
+    def moving(self) -> tuple[Sphere | Cylinder, ...]:
+        """The moving obstacles in the row order of `moving_packed()`: spheres, then cylinders."""
+        return tuple(o for o in (*self.spheres, *self.cylinders) if o.motion is not None)
+
+    def static(self) -> "Scene":
+        """The scene without its moving obstacles."""
+        if not self.has_moving:
+            return self
+        return self.replace(spheres=tuple(s for s in self.spheres if s.motion is None),
+                            cylinders=tuple(c for c in self.cylinders if c.motion is None))
+
+    def obstacles_at(self, t: float) -> "Scene":
+        """A static snapshot: every moving obstacle placed where it is at time t [s]."""
+        if not self.has_moving:
+            return self
+        t = _real("t", t, unit="s")
+        return self.replace(spheres=tuple(s.at(t) for s in self.spheres),
+                            cylinders=tuple(c.at(t) for c in self.cylinders))
+
+    @cached_property
+    def _moving_packed(self) -> tuple[np.ndarray, np.ndarray]:
+        rows, knots, nk = [], [], 0
+        for o in self.moving():
+            m = o.motion
+            if isinstance(o, Sphere):
+                head = [mov.KIND_SPHERE, o.radius, 0.0, *o.centre]
+            else:
+                head = [mov.KIND_CYLINDER, o.radius, 0.5 * (o.z_max - o.z_min), *o.centre, 0.5 * (o.z_min + o.z_max)]
+            row = head + [m.code, m.accel_bound(), m.span()] + m.params(nk)
+            rows.append(row + [0.0] * (mov.MOVING_COLS - len(row)))
+            k = m.knots()
+            knots.append(k)
+            nk += k.shape[0]
+        M = np.array(rows, dtype=np.float64).reshape(-1, mov.MOVING_COLS)
+        K = np.concatenate(knots).astype(np.float64) if knots else np.zeros((0, mov.KNOT_COLS))
+        return _frozen(np.ascontiguousarray(M)), _frozen(np.ascontiguousarray(K.reshape(-1, mov.KNOT_COLS)))
+
+    def moving_packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M, K): the moving obstacles for kernels, read-only float64 arrays, layout in
+        `quadmppi.world.moving`; shapes (0, 20) and (0, 4) without any. Computed once per scene."""
+        return self._moving_packed
+
     # -- TOML -------------------------------------------------------------------------
     def to_toml(self) -> str:
         """The scene in the TOML format that `load` reads (round trip exact)."""
-        def num(v: float) -> str:
-            return repr(float(v))
-
-        def arr(a) -> str:
-            return "[" + ", ".join(num(v) for v in np.asarray(a).reshape(-1)) + "]"
+        num, arr = _num, _arr
 
         out = [f"name = {json.dumps(self.name)}"]
         if self.trajectory is not None:
             out.append(f"trajectory = {json.dumps(self.trajectory)}")
         out.append(f"vehicle_radius = {num(self.vehicle_radius)}")
         for s in self.spheres:
-            out += ["", "[[obstacles.sphere]]", f"centre = {arr(s.centre)}", f"radius = {num(s.radius)}"]
+            out += ["", "[[obstacles.sphere]]"]
+            if not isinstance(s.motion, PendulumMotion):  # a pendulum's bob: derived from the motion
+                out.append(f"centre = {arr(s.centre)}")
+            out.append(f"radius = {num(s.radius)}")
+            if s.motion is not None:
+                out.append(f"motion = {s.motion.to_toml()}")
         for c in self.cylinders:
             out += ["", "[[obstacles.cylinder]]", f"centre = {arr(c.centre)}", f"radius = {num(c.radius)}",
                     f"z_min = {num(c.z_min)}", f"z_max = {num(c.z_max)}"]
+            if c.motion is not None:
+                out.append(f"motion = {c.motion.to_toml()}")
         for b in self.boxes:
             out += ["", "[[obstacles.box]]", f"centre = {arr(b.centre)}", f"half_extents = {arr(b.half_extents)}"]
             if not np.array_equal(b.rotation, np.eye(3)):
@@ -638,10 +1053,12 @@ class Scene:
         meta, sph, cyl, box, occ, dist = col.empty_packed(r)
         meta = meta.copy()
         meta[col.META_STEP] = max(r, MIN_SEGMENT_STEP)
-        if self.spheres:
-            sph = np.array([s.row() for s in self.spheres], dtype=np.float64)
-        if self.cylinders:
-            cyl = np.array([c.row() for c in self.cylinders], dtype=np.float64)
+        spheres = [s for s in self.spheres if s.motion is None]
+        cylinders = [c for c in self.cylinders if c.motion is None]
+        if spheres:
+            sph = np.array([s.row() for s in spheres], dtype=np.float64)
+        if cylinders:
+            cyl = np.array([c.row() for c in cylinders], dtype=np.float64)
         boxes = self.solid_boxes()
         if boxes:
             box = np.array([b.row() for b in boxes], dtype=np.float64)
@@ -657,7 +1074,8 @@ class Scene:
         return tuple(_frozen(np.ascontiguousarray(a)) for a in (meta, sph, cyl, box, occ, dist))
 
     def packed(self) -> tuple[np.ndarray, ...]:
-        """(meta, spheres, cylinders, boxes, occupancy, distance): read-only arrays, layout in
+        """(meta, spheres, cylinders, boxes, occupancy, distance) of the STATIC obstacles (the
+        moving ones are in `moving_packed()`): read-only arrays, layout in
         `quadmppi.world.collision`; absent types are (0, m) arrays. Computed once per scene."""
         return self._packed
 
@@ -669,33 +1087,85 @@ class Scene:
             raise ValueError(f"{name}: shape {p.shape}: must be (..., 3) positions [m]")
         return p
 
-    def collides(self, points) -> np.ndarray:
-        """bool (...): the vehicle ball centred at each point (..., 3) touches an obstacle."""
+    def _timed(self, p: np.ndarray, t: Any, name: str = "t") -> tuple[np.ndarray, np.ndarray]:
+        """Points (..., 3) and times broadcast together, flat: ((m, 3), (m,)); ValueError
+        when t is missing."""
+        if t is None:
+            raise ValueError(f"scene {self.name!r} has moving obstacles: pass the time {name} [s]")
+        tt = np.asarray(t, dtype=np.float64)
+        try:
+            shape = np.broadcast_shapes(p.shape[:-1], tt.shape)
+        except ValueError:
+            raise ValueError(f"{name}: shape {tt.shape} does not broadcast against points {p.shape[:-1]}") from None
+        return (np.ascontiguousarray(np.broadcast_to(p, shape + (3,)).reshape(-1, 3)),
+                np.ascontiguousarray(np.broadcast_to(tt, shape).reshape(-1)))
+
+    def _shape(self, p: np.ndarray, t: Any) -> tuple[int, ...]:
+        return np.broadcast_shapes(p.shape[:-1], np.shape(t))
+
+    def collides(self, points, t=None) -> np.ndarray:
+        """bool (...): the vehicle ball centred at each point (..., 3) touches an obstacle; with
+        moving obstacles, at time t [s] (a scalar or an array broadcast against points[..., 0];
+        required then, ignored by a static scene)."""
         p = self._points(points)
-        flat = np.ascontiguousarray(p.reshape(-1, 3))
+        if self.has_moving:
+            flat, tt = self._timed(p, t)
+            shape = self._shape(p, t)
+        else:
+            flat, shape = np.ascontiguousarray(p.reshape(-1, 3)), p.shape[:-1]
         out = np.empty(flat.shape[0], dtype=np.bool_)
         col.collides_batch(self._packed, flat, out)
-        return out.reshape(p.shape[:-1])
+        if self.has_moving:
+            more = np.empty(flat.shape[0], dtype=np.bool_)
+            mov.collides_batch(self._moving_packed, self.vehicle_radius, flat, tt, more)
+            out |= more
+        return out.reshape(shape)
 
-    def clearance(self, points) -> np.ndarray:
+    def clearance(self, points, t=None) -> np.ndarray:
         """float (...): distance from the vehicle ball at each point to the nearest obstacle [m]
-        (negative when penetrating; +inf without obstacles; grid term saturates at max_clearance)."""
+        (negative when penetrating; +inf without obstacles; grid term saturates at max_clearance);
+        with moving obstacles at time t [s], as in `collides`."""
         p = self._points(points)
-        flat = np.ascontiguousarray(p.reshape(-1, 3))
+        if self.has_moving:
+            flat, tt = self._timed(p, t)
+            shape = self._shape(p, t)
+        else:
+            flat, shape = np.ascontiguousarray(p.reshape(-1, 3)), p.shape[:-1]
         out = np.empty(flat.shape[0])
         col.clearance_batch(self._packed, flat, out)
-        return out.reshape(p.shape[:-1])
+        if self.has_moving:
+            more = np.empty(flat.shape[0])
+            mov.clearance_batch(self._moving_packed, self.vehicle_radius, flat, tt, more)
+            out = np.minimum(out, more)
+        return out.reshape(shape)
 
-    def segment_collides(self, p0, p1) -> np.ndarray:
-        """bool (...): the vehicle ball moving straight from p0 to p1 (each (..., 3)) touches an obstacle."""
+    def segment_collides(self, p0, p1, t0=None, t1=None) -> np.ndarray:
+        """bool (...): the vehicle ball moving straight from p0 to p1 (each (..., 3)) touches an
+        obstacle; with moving obstacles over the times [t0, t1] [s] (scalars or arrays broadcast
+        against p0[..., 0]; required then, ignored by a static scene), conservatively
+        (`quadmppi.world.moving`)."""
         a, b = self._points(p0, "p0"), self._points(p1, "p1")
         if a.shape != b.shape:
             raise ValueError(f"p0, p1: shapes {a.shape} and {b.shape}: must be equal")
-        fa = np.ascontiguousarray(a.reshape(-1, 3))
-        fb = np.ascontiguousarray(b.reshape(-1, 3))
+        if self.has_moving:
+            if t0 is None or t1 is None:
+                self._timed(a, None, "t0" if t0 is None else "t1")
+            shape = np.broadcast_shapes(a.shape[:-1], np.shape(t0), np.shape(t1))
+            fa = np.ascontiguousarray(np.broadcast_to(a, shape + (3,)).reshape(-1, 3))
+            fb = np.ascontiguousarray(np.broadcast_to(b, shape + (3,)).reshape(-1, 3))
+            ta = np.ascontiguousarray(np.broadcast_to(np.asarray(t0, dtype=np.float64), shape).reshape(-1))
+            tb = np.ascontiguousarray(np.broadcast_to(np.asarray(t1, dtype=np.float64), shape).reshape(-1))
+        else:
+            shape = a.shape[:-1]
+            fa = np.ascontiguousarray(a.reshape(-1, 3))
+            fb = np.ascontiguousarray(b.reshape(-1, 3))
         out = np.empty(fa.shape[0], dtype=np.bool_)
         col.segment_batch(self._packed, fa, fb, out)
-        return out.reshape(a.shape[:-1])
+        if self.has_moving:
+            more = np.empty(fa.shape[0], dtype=np.bool_)
+            mov.segment_batch(self._moving_packed, self.vehicle_radius, ta, tb, fa, fb, more)
+            out |= more
+        return out.reshape(shape)
 
     # -- description ------------------------------------------------------------------
     @property
@@ -704,8 +1174,10 @@ class Scene:
                     or (self.grid is not None and self.grid.occupancy.any()))
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Axis-aligned (lower, upper) corners [m] around every obstacle (not inflated);
-        zeros for an empty scene."""
+        """Axis-aligned (lower, upper) corners [m] around every obstacle (not inflated), the
+        moving ones where they are at t = 0; zeros for an empty scene."""
+        if self.has_moving:
+            return self.obstacles_at(0.0).bounds()
         lo, hi = [], []
         for s in self.spheres:
             lo.append(s.centre - s.radius)
@@ -729,4 +1201,4 @@ class Scene:
         g = "none" if self.grid is None else f"{self.grid.shape} with {int(self.grid.occupancy.sum())} occupied"
         return (f"Scene({self.name!r}, trajectory={self.trajectory!r}, vehicle_radius={self.vehicle_radius}, "
                 f"{len(self.spheres)} spheres, {len(self.cylinders)} cylinders, {len(self.boxes)} boxes, "
-                f"{len(self.walls)} walls, grid {g})")
+                f"{len(self.walls)} walls, grid {g}, {len(self.moving())} moving)")

@@ -1,0 +1,991 @@
+"""A signed-distance field of a scene's static obstacles on a regular grid: collision and
+clearance queries whose cost does not depend on the obstacles (1 pillar, 1000, or a voxel map).
+
+The packed field is a tuple of three plain arrays, the same types for every scene (so one
+compiled kernel serves them all, the empty scene included):
+
+    F[0] fmeta   float64 (11,)        FM_* slots below
+    F[1] bricks  float32 (nbx·nby·nbz·729,)  the samples G(origin + h (i, j, k)) in bricks (below)
+    F[2] coarse  float32 (nbx, nby, nbz) the least sample of each brick, i.e. over each block of
+                 8³ fine cells (its 9³ samples): since the interpolant lies between its corners'
+                 values, field_sd ≥ coarse anywhere in the block — one read of a small,
+                 cache-resident array proves a rollout step clear (`field_segment_bound`)
+
+with nbx = max(1, ⌈(nx − 1)/8⌉) etc. All are read-only views (`DistanceField.add_points` writes
+through its own writeable handles). Sample point (i, j, k) is origin + h·(i, j, k): FM_ORIGIN
+is sample 0 itself (not a cell corner), and the box the field covers is
+[origin, origin + h·(n − 1)]; (nx, ny, nz) = fmeta[FM_LAST:FM_LAST + 3] + 1.
+
+Layout of F[1]. The grid of cells is cut into bricks of B = 8 cells per edge (`BRICK`). Brick
+(I, J, K) stores the 9³ = 729 samples 8I … 8I + 8 × 8J … 8J + 8 × 8K … 8K + 8 (its cells'
+corners, the far faces included: an apron, so the samples on faces shared by two bricks are
+stored in both, those on edges in 4, at corners in 8; samples past the grid's last one hold
+cap and are never read) as one contiguous block at offset ((I·nby + J)·nbz + K)·729, sample
+(8I + a, 8J + b, 8K + c) at a·81 + b·9 + c in it. The 8 corners of any cell thus lie in one
+2.9 KB block, at fixed offsets 0, 1, 9, 10, 81, 82, 90, 91 from its lowest corner, instead of
+in four rows up to ny·nz·4 bytes apart; nby and nbz are read from F[2]'s shape. The cost is
+memory: about (9/8)³ ≈ 1.42× the dense array plus the padding of the last bricks (forest,
+395 × 285 × 149 samples: 99.7 MB for 67.1 MB). `DistanceField.values()` unpacks the dense
+(nx, ny, nz) array. Measured (2-core machine, forest field, one thread, interleaved runs): a
+serial sphere-tracing chain (each lookup's point depending on the last) ≈ 8 % faster than the
+dense layout, a loop of 64 independent lookups near the path ≈ 20 % faster; lookups scattered
+uniformly over the whole box ≈ 10 % slower (the larger footprint). A flat array with constant
+offsets compiled to faster loads than a 6-D (nbx, nby, nbz, 9, 9, 9) view (runtime strides);
+bricks of 16 were no faster than 8. Quantised int16 samples (half the footprint) gave no
+consistent gain, so the samples stay float32.
+
+What is stored. With sd_O the signed distance to obstacle piece O (negative inside) and
+
+    f(p) = min_O sd_O(p)        (the scene's `clearance(p) + vehicle_radius`)
+
+the pieces being the spheres, cylinders, oriented boxes, the walls' solid boxes and the
+voxel grid's occupied cubes, the field stores G = clamp(f, −cap, cap) at the samples, as
+float32. The vehicle radius r is NOT subtracted in the values; the queries subtract
+fmeta[FM_RADIUS]. f is the scene's own quantity, exact outside the obstacles; inside a union
+of pieces (a wall, a block of voxels) it is the deepest single piece's depth, ≤ 0 (see
+`collision`). For the voxel grid the field holds the true distance to the occupied cubes:
+the scene's grid term saturates at r + max_clearance, so the two agree wherever the
+scene's value is below that (with the defaults, 2.25 m > cap = 2 m: everywhere the clamp
+leaves). Each sd_O is 1-Lipschitz, hence so are f and G.
+
+Slots of fmeta:
+
+    FM_ORIGIN  0   3 entries: sample point (0, 0, 0) [m]
+    FM_RES     3   h, the sample spacing [m]
+    FM_INV     4   1/h [1/m]
+    FM_RADIUS  5   vehicle radius r, subtracted by `field_clearance` [m]
+    FM_CAP     6   cap: values are clamped to [−cap, cap]; outside the box a query gives cap [m]
+    FM_ERR     7   err = (√3/2)·h + cap·2⁻²²: bound on |field_sd − G| (below) [m]
+    FM_LAST    8   3 entries: n − 1 per axis, the last sample's index (stored as a float)
+
+The box is `scene.bounds()` grown by cap + r on every side (by `bounds=` too, if given), so
+outside it f ≥ cap + r ≥ cap: a query there returns cap, which is G there, and the samples
+on the box's faces all hold cap (no jump at the box's edge). A scene without obstacles (and
+no `bounds`) gives a (2, 2, 2) field of cap at origin 0: every query returns cap.
+
+Interpolation error. field_sd(p) is the trilinear interpolant I(p) = Σ_v w_v G(v) over the
+8 corners v of p's cell, with weights w_v ≥ 0, Σ w_v = 1, w_v = Π_a (t_a or 1 − t_a) for the
+fractional coordinates t ∈ [0, 1]³. By the Lipschitz property and then Jensen (Σ w_v = 1),
+
+    |I(p) − G(p)| ≤ Σ w_v |G(v) − G(p)| ≤ Σ w_v ‖v − p‖ ≤ (Σ w_v ‖v − p‖²)^½,
+
+and the last sum separates by axis: Σ_a [(1 − t_a) t_a² + t_a (1 − t_a)²] h² =
+Σ_a t_a (1 − t_a) h² ≤ 3h²/4. So |I − G| ≤ (√3/2)·h, attained at a cell centre by
+G = distance to that centre. float32 storage rounds each value by ≤ 2⁻²⁴·cap, which the
+term cap·2⁻²² of FM_ERR covers with room for the float64 arithmetic. Hence, with
+err = fmeta[FM_ERR]: |field_sd(p) − G(p)| ≤ err everywhere in the box, and so
+|field_sd(p) − f(p)| ≤ err wherever −cap < f(p) < cap; outside the box field_sd = cap ≤ f.
+In every case where field_sd(p) − err > −cap:   f(p) ≥ field_sd(p) − err    (*)
+(if G(p) > −cap then G(p) = min(f(p), cap) ≤ f(p)).
+
+Resolution. h = `resolution` unless the box would need more than `max_cells` samples; then h
+grows (by the cube root of the excess, then in 0.1 % steps) until it fits, and err grows
+with it. `DistanceField.resolution` is the h used.
+
+Construction (`DistanceField.from_scene`): values, in a dense (nx, ny, nz) array, start at
+cap; a parallel Numba loop (`prange`) over blocks of 4 x-slices lowers them obstacle by
+obstacle; a parallel loop over the x-layers of bricks then packs them (`_pack`). Each block visits only
+the samples within an obstacle's bounding box grown by cap (outside it sd_O ≥ cap, which
+the clamp turns into the initial value anyway; for spheres, cylinders and cubes also only
+the (x, y) columns within cap), so the work is ∝ the obstacles' grown volume, not the box's.
+sd_O is computed with the operations of `collision.clearance` (sd_sphere, sd_cylinder,
+sd_box, the grid's _sd_aabb, in the same order, with their z-independent parts hoisted),
+so at the samples the field is the scene's value rounded to float32. For the voxel grid
+only the occupied cubes with a free face neighbour (or none, at the grid's edge) are
+visited: the nearest point of a union of cubes, seen from outside, lies on such a cube (on
+a unit-step path from a cube holding that point to the free cube beyond it, the cube before
+the first free one holds the point and has a free face neighbour). Samples inside occupied
+cells take that cell's depth, as `collision.grid_sd` does. Where the scene has moving
+obstacles, `scene.static()` is used. Measured (2-core machine, warm, without the packing):
+150 cylinders over 25 m × 15 m × 10 m at h = 0.1 m (8.9 M samples) ≈ 0.06–0.1 s; `voxel_demo`
+≈ 0.04 s.
+
+Queries (scalar Numba functions, inline, no allocation, no exceptions):
+
+    field_sd(F, x, y, z)             trilinear I(p); outside the box: cap; non-finite p: −cap
+    field_clearance(F, x, y, z)      field_sd − r
+    field_segment_clearance(F, x0, y0, z0, x1, y1, z1, stop)
+
+`field_segment_clearance` sphere-traces the segment p(s) = p0 + s·(p1 − p0)/L, s ∈ [0, L]:
+samples s_0 = 0 < s_1 < … < s_m = L (the end point always included) with
+s_{k+1} = min(L, s_k + max(c_k − err, δ)), c_k = field_clearance at s_k and the floor
+δ = max(h/2, L/64) (so at most 64 steps, 65 samples: segments longer than 32 h are stepped more
+coarsely where near obstacles). For each step it also forms the gap bound
+b_k = (c_k + c_{k+1} − Δ_k)/2, Δ_k = s_{k+1} − s_k. It returns the least c_k, or the least
+b_k if that is smaller and ≤ err ("the least clearance found"); it returns at once when that
+value is ≤ `stop` (pass −inf for the full minimum). A non-finite segment returns −cap − r.
+
+Guarantee: if the returned value is > err, no point of the segment has true clearance
+f − r ≤ 0, i.e. the vehicle ball moving from p0 to p1 touches no obstacle. Proof: every
+c_k > err, so (*) applies and the true clearance at s_k is ≥ c_k − err > 0; being
+1-Lipschitz, it is > 0 on the open balls of radius ρ_k = c_k − err around the samples. Every
+b_k > err (else the returned value would be ≤ b_k ≤ err), i.e. ρ_k + ρ_{k+1} > Δ_k: the two
+balls around consecutive samples overlap along the segment, so they cover [s_k, s_{k+1}].
+(With a full step Δ_k = ρ_k the gap bound is b_k = (c_{k+1} + err)/2, never below
+min(c_{k+1}, err): it only matters after a floor step, which can leave a gap.) Conversely a
+segment touching an obstacle returns ≤ err, whatever its length: it cannot tunnel through a
+thin wall. So a collision test is `result ≤ err` ("maybe"), not `result ≤ 0`: a result in
+(0, err] can still be a collision (and a collision-free segment may return ≤ err when it
+passes within about 2·err of an obstacle).
+
+Incremental updates (a voxel map growing from LiDAR hits in flight). `add_points(points,
+cube=None)` marks the cubes of edge c (default h) holding the points as occupied: cube m
+spans anchor + c·[m, m + 1] per axis with anchor = origin − c/2 (for c = h each sample is
+a cube centre; `cube_lattice`, `occupied_cubes`). For each new cube (one already marked is
+skipped; non-finite points are dropped) an njit(nogil=True) kernel lowers the values of the
+samples within cap of the cube to min(old, max(sd_cube, −cap)), in every brick that holds
+them (the aprons' duplicates included, so all copies of a sample agree once the update is
+done; for each (i, j) column the bricks' runs along z are contiguous, so the innermost loop
+vectorises), then the minima F[2] of the bricks touched. The update radius is cap,
+the exact one, since farther samples have sd_cube ≥ cap ≥ their value. (A smaller radius U
+would leave samples in (U, cap] above the new true distance; sphere tracing would then
+step over the new cube. It is sound only if the queries read min(value, U) — the field of
+a smaller cap; so choose cap to trade the update cost (∝ cap³) against step length.) The
+cost is O(new cubes × (2cap/h)³) at most (the samples of the cube's grown ball, about
+(4π/3)(cap/h)³). The box does not grow: a cube outside the box shrunk by cap lowers the
+samples it reaches, but a query outside the box still returns cap, so the guarantee does
+not cover it; `outside_cubes` counts such cubes. Build with `bounds=` covering the flight
+volume when the map will grow.
+
+Values only decrease: each stored sample is rewritten with min(old, new) (an unchanged one
+with its own bits), so a rollout kernel reading concurrently sees at every sample it reads
+either the old value or the new one (aligned 4-byte stores do not tear; the copies of one
+sample in neighbouring bricks may momentarily differ, each old or new): a field between the
+old and the new (each of its samples ≥ the new field's and ≤ the old's), never one above the
+old. `add_points_async`
+runs `add_points` on one background worker thread; the kernel releases the GIL, so the
+control loop keeps running. Updates are serialised by a lock (the read–min–write of two
+updates must not interleave). The kernel is serial, not `prange`: Numba's default threading
+layer cannot run two parallel regions from two threads at once. After an update a CUDA
+copy of the bricks and coarse must be uploaded again (`revision` counts the updates).
+
+CUDA: the queries use only scalar maths, integer shifts and masks, loops and numeric array
+indexing, so they compile unchanged as device functions: pass fmeta, bricks and coarse as
+separate kernel arguments and rebuild `F = (fmeta, bricks, coarse)` inside the kernel.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import numpy as np
+from numba import njit, prange
+
+from ..validation import finite
+from . import collision as col
+
+__all__ = [
+    "DistanceField", "FM_CAP", "FM_ERR", "FM_INV", "FM_ORIGIN", "FM_RADIUS", "FM_RES", "FM_SIZE",
+    "MAX_TRACE_STEPS", "empty_field", "field_clearance", "field_clearance_batch", "field_sd", "field_sd_batch",
+    "field_sd_clamped", "field_segment_bound", "field_segment_clearance", "field_segment_batch",
+]
+
+# Slots of F[0] (fmeta).
+FM_ORIGIN = 0  # 3 entries: sample point (0, 0, 0) [m]
+FM_RES = 3  # sample spacing h [m]
+FM_INV = 4  # 1/h [1/m]
+FM_RADIUS = 5  # vehicle radius r subtracted by the clearance queries [m]
+FM_CAP = 6  # values clamped to [-cap, cap] [m]
+FM_ERR = 7  # |field_sd - G| <= err = (√3/2) h + cap 2^-22 [m]
+FM_LAST = 8  # 3 entries: n − 1 per axis, the last sample's index (a float) [samples]
+FM_SIZE = 11
+
+BRICK = 8  # cells per edge of a brick of F[1] (and of a block of F[2], the coarse lower bounds)
+COARSE = BRICK
+EDGE = BRICK + 1  # samples per edge of a brick, the apron included
+EDGE2 = EDGE * EDGE
+EDGE3 = EDGE2 * EDGE  # 729 float32 samples, 2916 bytes a brick
+_SHIFT = 3  # log2(BRICK)
+_MASK = BRICK - 1
+MAX_TRACE_STEPS = 64  # sphere-tracing floor step max(h/2, L/64): at most 65 samples a segment
+HALF_SQRT3 = 0.8660254037844386
+ROUNDING = 2.0 ** -22  # float32 storage slack of FM_ERR, relative to cap
+_BLOCK = 4  # x-slices per task of the parallel build
+
+_jit = njit(cache=True, inline="always")
+
+
+# ---------------------------------------------------------------- queries (device-safe)
+@_jit
+def _interp(v, nby, nbz, a, b, c, fx, fy, fz):
+    """The trilinear interpolant of cell (a, b, c) (0 ≤ a ≤ n − 2 per axis) at fractional
+    coordinates (fx, fy, fz), read from the bricks v = F[1] (nby × nbz bricks per x-layer):
+    the cell's 8 corners lie in the brick of its lowest corner, at offsets 0, 1, EDGE,
+    EDGE + 1, EDGE2, … from that corner's."""
+    o = np.uint64((((a >> _SHIFT) * nby + (b >> _SHIFT)) * nbz + (c >> _SHIFT)) * EDGE3
+                  + (a & _MASK) * EDGE2 + (b & _MASK) * EDGE + (c & _MASK))
+    # unsigned offsets: no negative-index wrap-around code on the loads (o ≥ 0 here)
+    v000 = v[o]
+    v001 = v[o + np.uint64(1)]
+    v010 = v[o + np.uint64(EDGE)]
+    v011 = v[o + np.uint64(EDGE + 1)]
+    v100 = v[o + np.uint64(EDGE2)]
+    v101 = v[o + np.uint64(EDGE2 + 1)]
+    v110 = v[o + np.uint64(EDGE2 + EDGE)]
+    v111 = v[o + np.uint64(EDGE2 + EDGE + 1)]
+    c00 = v000 + fz * (v001 - v000)
+    c01 = v010 + fz * (v011 - v010)
+    c10 = v100 + fz * (v101 - v100)
+    c11 = v110 + fz * (v111 - v110)
+    c0 = c00 + fy * (c01 - c00)
+    c1 = c10 + fy * (c11 - c10)
+    return c0 + fx * (c1 - c0)
+
+
+@_jit
+def field_sd(F, x, y, z):
+    """Trilinear interpolation of the stored signed distance G at p [m] (r not subtracted):
+    within fmeta[FM_ERR] of G; cap outside the box; −cap for a non-finite p (collision)."""
+    fm = F[0]
+    v = F[1]
+    cv = F[2]
+    inv = fm[FM_INV]
+    hx, hy, hz = fm[FM_LAST], fm[FM_LAST + 1], fm[FM_LAST + 2]
+    u = (x - fm[FM_ORIGIN]) * inv
+    w = (y - fm[FM_ORIGIN + 1]) * inv
+    t = (z - fm[FM_ORIGIN + 2]) * inv
+    # NaN fails every comparison, ±inf the upper or lower one: both leave by this branch
+    if not (u >= 0.0 and w >= 0.0 and t >= 0.0 and u <= hx and w <= hy and t <= hz):
+        cap = fm[FM_CAP]
+        if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            return cap
+        return -cap
+    # the cell: int(u), but the last one (n − 2) on the far face
+    a = int(min(u, hx - 1.0))
+    b = int(min(w, hy - 1.0))
+    c = int(min(t, hz - 1.0))
+    return _interp(v, cv.shape[1], cv.shape[2], a, b, c, u - a, w - b, t - c)
+
+
+@_jit
+def field_sd_clamped(F, x, y, z):
+    """field_sd without branches, for loops over many points at once: p is clamped into the box
+    first, and since every sample on the box's faces holds cap, a point outside gets cap, as in
+    field_sd. A non-finite coordinate reads some sample of the box (callers test finiteness)."""
+    fm = F[0]
+    v = F[1]
+    cv = F[2]
+    inv = fm[FM_INV]
+    hx, hy, hz = fm[FM_LAST], fm[FM_LAST + 1], fm[FM_LAST + 2]
+    u = (x - fm[FM_ORIGIN]) * inv
+    w = (y - fm[FM_ORIGIN + 1]) * inv
+    t = (z - fm[FM_ORIGIN + 2]) * inv
+    u = 0.0 if not (u > 0.0) else (hx if u > hx else u)
+    w = 0.0 if not (w > 0.0) else (hy if w > hy else w)
+    t = 0.0 if not (t > 0.0) else (hz if t > hz else t)
+    a = int(min(u, hx - 1.0))
+    b = int(min(w, hy - 1.0))
+    c = int(min(t, hz - 1.0))
+    return _interp(v, cv.shape[1], cv.shape[2], a, b, c, u - a, w - b, t - c)
+
+
+@_jit
+def field_clearance(F, x, y, z):
+    """field_sd − r [m]: within err of the true clearance wherever |sd| < cap (module doc):
+    > err means free, ≤ −err in collision, in between maybe."""
+    return field_sd(F, x, y, z) - F[0][FM_RADIUS]
+
+
+@_jit
+def coarse_sd(F, x, y, z):
+    """A lower bound of field_sd over the coarse block holding p (F[2], module doc): the least
+    sample of the COARSE³ fine cells of p's block; cap outside the box, −cap for non-finite p."""
+    fm = F[0]
+    cv = F[2]
+    inv = fm[FM_INV]
+    hx, hy, hz = fm[FM_LAST], fm[FM_LAST + 1], fm[FM_LAST + 2]
+    u = (x - fm[FM_ORIGIN]) * inv
+    w = (y - fm[FM_ORIGIN + 1]) * inv
+    t = (z - fm[FM_ORIGIN + 2]) * inv
+    if not (u >= 0.0 and w >= 0.0 and t >= 0.0 and u <= hx and w <= hy and t <= hz):
+        cap = fm[FM_CAP]
+        if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+            return cap
+        return -cap
+    a = int(min(u, hx - 1.0))
+    b = int(min(w, hy - 1.0))
+    c = int(min(t, hz - 1.0))
+    return cv[np.uint64(a >> _SHIFT), np.uint64(b >> _SHIFT), np.uint64(c >> _SHIFT)]
+
+
+@_jit
+def field_segment_bound(F, x0, y0, z0, x1, y1, z1, stop, enough):
+    """`field_segment_clearance` that also returns early, with a value v ≥ `enough` (≥ stop), once
+    the rest of the motion is shown clear by `enough`: first by the coarse block of p0 (one read
+    of a small array: lb = coarse − err − r − L bounds the clearance of every point of the
+    segment, by (*) and the Lipschitz property), then along the sphere tracing by
+    c − err − (L − s) for the part after the current sample. A return v ≥ enough thus means: no
+    point of the motion in collision, and the samples taken and the end within err of ≥ v. The
+    rollouts need the clearance only up to their graded cost's margin: far from every obstacle
+    a step costs one read."""
+    fm = F[0]
+    err = fm[FM_ERR]
+    r = fm[FM_RADIUS]
+    dx = x1 - x0
+    dy = y1 - y0
+    dz = z1 - z0
+    L = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if not (math.isfinite(L) and math.isfinite(x0) and math.isfinite(y0) and math.isfinite(z0)):
+        return -fm[FM_CAP] - r
+    lb = coarse_sd(F, x0, y0, z0) - err - r - L
+    if lb >= enough:
+        return lb
+    c = field_clearance(F, x0, y0, z0)
+    best = c
+    if best <= stop or L == 0.0:
+        return best
+    floor = 0.5 * fm[FM_RES]
+    coarse = L / MAX_TRACE_STEPS
+    floor = coarse if coarse > floor else floor
+    inv = 1.0 / L
+    s = 0.0
+    while s < L:
+        rest = c - err - (L - s)
+        if rest >= enough and best >= enough:
+            return rest if rest < best else best
+        step = c - err
+        step = floor if step < floor else step
+        sn = s + step
+        sn = L if sn > L else sn
+        a = sn * inv
+        cn = field_clearance(F, x0 + a * dx, y0 + a * dy, z0 + a * dz)
+        best = cn if cn < best else best
+        gap = 0.5 * (c + cn - (sn - s))
+        if gap <= err and gap < best:
+            best = gap
+        if best <= stop:
+            return best
+        s = sn
+        c = cn
+    return best
+
+
+@_jit
+def field_segment_clearance(F, x0, y0, z0, x1, y1, z1, stop):
+    """The least clearance found along the straight motion p0 → p1 by sphere tracing (module
+    doc); returns as soon as a value ≤ `stop` is found. Guarantee: a result > fmeta[FM_ERR]
+    means no point of the segment is in collision. Non-finite input: −cap − r."""
+    return field_segment_bound(F, x0, y0, z0, x1, y1, z1, stop, math.inf)
+
+
+# ---------------------------------------------------------------- host batches
+@njit(cache=True)
+def field_clearance_batch(F, pts, out):
+    """out[i] = field_clearance(F, *pts[i])."""
+    for i in range(pts.shape[0]):
+        out[i] = field_clearance(F, pts[i, 0], pts[i, 1], pts[i, 2])
+
+
+@njit(cache=True)
+def field_sd_batch(F, pts, out):
+    """out[i] = field_sd(F, *pts[i])."""
+    for i in range(pts.shape[0]):
+        out[i] = field_sd(F, pts[i, 0], pts[i, 1], pts[i, 2])
+
+
+@njit(cache=True)
+def field_segment_batch(F, p0, p1, stop, out):
+    """out[i] = field_segment_clearance(F, *p0[i], *p1[i], stop)."""
+    for i in range(p0.shape[0]):
+        out[i] = field_segment_clearance(F, p0[i, 0], p0[i, 1], p0[i, 2], p1[i, 0], p1[i, 1], p1[i, 2], stop)
+
+
+# ---------------------------------------------------------------- construction kernels
+@_jit
+def _lo_index(v, n):
+    """The first sample index ≥ v − 1 (clamped to [0, n]); v in sample units, finite."""
+    if v < 0.0:
+        return 0
+    if v > n:
+        return n
+    return int(math.floor(v))
+
+
+@_jit
+def _hi_index(v, n):
+    """The last sample index ≤ v + 1 (clamped to [-1, n − 1]); v in sample units, finite."""
+    if v < -1.0:
+        return -1
+    if v >= n - 1:
+        return n - 1
+    return int(math.ceil(v))
+
+
+@_jit
+def _put(values, i, j, k, d, cap):
+    """values[i, j, k] = min(values[i, j, k], max(d, −cap)), as a branch-free store (it
+    rewrites an unchanged value with the same bits, so a value never rises)."""
+    d32 = np.float32(-cap if d < -cap else d)
+    cur = values[i, j, k]
+    values[i, j, k] = d32 if d32 < cur else cur
+
+
+@njit(cache=True, parallel=True)
+def _build(values, ox, oy, oz, h, cap, sph, cyl, box, gmeta, occ, cells):
+    """Lower `values` (filled with cap) to max(min over the pieces of sd, −cap): spheres,
+    cylinders, boxes (rows as in `collision`), the voxel cubes `cells` (m, 3) of the grid `occ`
+    (origin, resolution in gmeta at collision.META_*), and the depth of samples in occupied cells.
+    Parallel over blocks of _BLOCK x-slices (each task writes its own slices only)."""
+    nblk = (values.shape[0] + _BLOCK - 1) // _BLOCK
+    for b in prange(nblk):
+        _build_block(values, b * _BLOCK, ox, oy, oz, h, cap, sph, cyl, box, gmeta, occ, cells)
+
+
+@njit(cache=True)
+def _build_block(values, b0, ox, oy, oz, h, cap, sph, cyl, box, gmeta, occ, cells):
+    """`_build` on the x-slices b0 … b0 + _BLOCK − 1. A plain function, so the parallel
+    loop's body stays small (which keeps its compilation short). The signed distances are
+    those of `collision` (sd_sphere, sd_cylinder, sd_box, the grid's _sd_aabb) with the same
+    operations in the same order, their parts constant along z hoisted out of the loop over k,
+    which runs over a contiguous run of samples and vectorises."""
+    nx, ny, nz = values.shape
+    inv = 1.0 / h
+    b1 = min(nx, b0 + _BLOCK) - 1
+    for n in range(sph.shape[0]):
+        cx, cy, cz, R = sph[n, 0], sph[n, 1], sph[n, 2], sph[n, 3]
+        e = R + cap
+        i0 = max(_lo_index((cx - e - ox) * inv, nx), b0)
+        i1 = min(_hi_index((cx + e - ox) * inv, nx), b1)
+        j0, j1 = _lo_index((cy - e - oy) * inv, ny), _hi_index((cy + e - oy) * inv, ny)
+        k0, k1 = _lo_index((cz - e - oz) * inv, nz), _hi_index((cz + e - oz) * inv, nz)
+        for i in range(i0, i1 + 1):
+            dx = ox + i * h - cx
+            for j in range(j0, j1 + 1):
+                dy = oy + j * h - cy
+                dxy = dx * dx + dy * dy
+                if math.sqrt(dxy) - R > cap:
+                    continue
+                run = values[i, j, k0:k1 + 1]
+                for kk in range(run.shape[0]):
+                    dz = oz + (k0 + kk) * h - cz
+                    d = math.sqrt(dxy + dz * dz) - R
+                    run[kk] = min(run[kk], np.float32(max(d, -cap)))
+    for n in range(cyl.shape[0]):
+        cx, cy, R, z0, z1 = cyl[n, 0], cyl[n, 1], cyl[n, 2], cyl[n, 3], cyl[n, 4]
+        zc = 0.5 * (z0 + z1)
+        hz = 0.5 * (z1 - z0)
+        e = R + cap
+        i0 = max(_lo_index((cx - e - ox) * inv, nx), b0)
+        i1 = min(_hi_index((cx + e - ox) * inv, nx), b1)
+        j0, j1 = _lo_index((cy - e - oy) * inv, ny), _hi_index((cy + e - oy) * inv, ny)
+        k0, k1 = _lo_index((z0 - cap - oz) * inv, nz), _hi_index((z1 + cap - oz) * inv, nz)
+        for i in range(i0, i1 + 1):
+            dx = ox + i * h - cx
+            for j in range(j0, j1 + 1):
+                dy = oy + j * h - cy
+                ar = math.sqrt(dx * dx + dy * dy) - R
+                if ar > cap:
+                    continue
+                oa = max(ar, 0.0)
+                run = values[i, j, k0:k1 + 1]
+                for kk in range(run.shape[0]):
+                    br = abs(oz + (k0 + kk) * h - zc) - hz
+                    ob = max(br, 0.0)
+                    d = math.sqrt(oa * oa + ob * ob) + min(max(ar, br), 0.0)
+                    run[kk] = min(run[kk], np.float32(max(d, -cap)))
+    for n in range(box.shape[0]):
+        cx, cy, cz = box[n, 0], box[n, 1], box[n, 2]
+        hx, hy, hz = box[n, 3], box[n, 4], box[n, 5]
+        r00, r01, r02 = box[n, 6], box[n, 7], box[n, 8]
+        r10, r11, r12 = box[n, 9], box[n, 10], box[n, 11]
+        r20, r21, r22 = box[n, 12], box[n, 13], box[n, 14]
+        ex, ey, ez = box[n, 15] + cap, box[n, 16] + cap, box[n, 17] + cap
+        i0 = max(_lo_index((cx - ex - ox) * inv, nx), b0)
+        i1 = min(_hi_index((cx + ex - ox) * inv, nx), b1)
+        j0, j1 = _lo_index((cy - ey - oy) * inv, ny), _hi_index((cy + ey - oy) * inv, ny)
+        k0, k1 = _lo_index((cz - ez - oz) * inv, nz), _hi_index((cz + ez - oz) * inv, nz)
+        for i in range(i0, i1 + 1):
+            dx = ox + i * h - cx
+            for j in range(j0, j1 + 1):
+                dy = oy + j * h - cy
+                px = r00 * dx + r10 * dy  # q = Rᵀ(p − c), as sd_box sums it: (x + y) + z terms
+                py = r01 * dx + r11 * dy
+                pz = r02 * dx + r12 * dy
+                run = values[i, j, k0:k1 + 1]
+                for kk in range(run.shape[0]):
+                    dz = oz + (k0 + kk) * h - cz
+                    d = col._sd_aabb(px + r20 * dz, py + r21 * dz, pz + r22 * dz, hx, hy, hz)
+                    run[kk] = min(run[kk], np.float32(max(d, -cap)))
+    if occ.shape[0] == 0:
+        return
+    gox, goy, goz = gmeta[col.META_ORIGIN], gmeta[col.META_ORIGIN + 1], gmeta[col.META_ORIGIN + 2]
+    gh = gmeta[col.META_RES]
+    ghh = 0.5 * gh
+    gnx, gny, gnz = occ.shape
+    cap2 = cap * cap
+    for n in range(cells.shape[0]):
+        # the cube's centre as collision.grid_sd computes it
+        cx = gox + (cells[n, 0] + 0.5) * gh
+        cy = goy + (cells[n, 1] + 0.5) * gh
+        cz = goz + (cells[n, 2] + 0.5) * gh
+        e = ghh + cap
+        i0 = max(_lo_index((cx - e - ox) * inv, nx), b0)
+        i1 = min(_hi_index((cx + e - ox) * inv, nx), b1)
+        j0, j1 = _lo_index((cy - e - oy) * inv, ny), _hi_index((cy + e - oy) * inv, ny)
+        for i in range(i0, i1 + 1):
+            ax = abs(ox + i * h - cx) - ghh
+            gx = max(ax, 0.0)
+            if gx > cap:
+                continue
+            for j in range(j0, j1 + 1):
+                ay = abs(oy + j * h - cy) - ghh
+                gy = max(ay, 0.0)
+                g2 = gx * gx + gy * gy
+                if g2 > cap2:
+                    continue
+                rz = ghh + math.sqrt(cap2 - g2)  # |z − cz| beyond this: sd_cube > cap
+                k0 = _lo_index((cz - rz - oz) * inv, nz)
+                k1 = _hi_index((cz + rz - oz) * inv, nz)
+                mxy = max(ax, ay)
+                run = values[i, j, k0:k1 + 1]
+                for kk in range(run.shape[0]):
+                    az = abs(oz + (k0 + kk) * h - cz) - ghh
+                    gz = max(az, 0.0)
+                    d = math.sqrt(g2 + gz * gz) + min(max(mxy, az), 0.0)
+                    run[kk] = min(run[kk], np.float32(max(d, -cap)))
+    # samples inside an occupied cell: that cell's (negative) depth
+    ginv = 1.0 / gh
+    i0 = max(_lo_index((gox - ox) * inv, nx), b0)
+    i1 = min(_hi_index((gox + gnx * gh - ox) * inv, nx), b1)
+    j0, j1 = _lo_index((goy - oy) * inv, ny), _hi_index((goy + gny * gh - oy) * inv, ny)
+    k0, k1 = _lo_index((goz - oz) * inv, nz), _hi_index((goz + gnz * gh - oz) * inv, nz)
+    for i in range(i0, i1 + 1):
+        x = ox + i * h
+        ci = int(math.floor((x - gox) * ginv))
+        if ci < 0 or ci >= gnx:
+            continue
+        for j in range(j0, j1 + 1):
+            y = oy + j * h
+            cj = int(math.floor((y - goy) * ginv))
+            if cj < 0 or cj >= gny:
+                continue
+            for k in range(k0, k1 + 1):
+                z = oz + k * h
+                ck = int(math.floor((z - goz) * ginv))
+                if ck < 0 or ck >= gnz or occ[ci, cj, ck] == 0:
+                    continue
+                _put(values, i, j, k, col._sd_aabb(x - (gox + (ci + 0.5) * gh), y - (goy + (cj + 0.5) * gh),
+                                                   z - (goz + (ck + 0.5) * gh), ghh, ghh, ghh), cap)
+
+
+@njit(cache=True, parallel=True)
+def _pack(values, bricks, nb, cap):
+    """bricks (nbx·nby·nbz·EDGE3,) from the dense values (nx, ny, nz): brick (I, J, K) holds the
+    samples BRICK·I … BRICK·I + BRICK per axis (module doc); samples past the grid's last hold cap.
+    Parallel over the x-layers of bricks."""
+    nx, ny, nz = values.shape
+    nbx, nby, nbz = nb[0], nb[1], nb[2]
+    c32 = np.float32(cap)
+    for I in prange(nbx):
+        for J in range(nby):
+            for K in range(nbz):
+                base = ((I * nby + J) * nbz + K) * EDGE3
+                for li in range(EDGE):
+                    i = I * BRICK + li
+                    for lj in range(EDGE):
+                        j = J * BRICK + lj
+                        row = base + li * EDGE2 + lj * EDGE
+                        for lk in range(EDGE):
+                            k = K * BRICK + lk
+                            bricks[row + lk] = values[i, j, k] if i < nx and j < ny and k < nz else c32
+
+
+@njit(cache=True, nogil=True)
+def _unpack(bricks, nb, values):
+    """The dense values (nx, ny, nz) from the bricks (each sample from its first brick)."""
+    nx, ny, nz = values.shape
+    nby, nbz = nb[1], nb[2]
+    for i in range(nx):
+        I = min(i >> _SHIFT, nb[0] - 1)
+        for j in range(ny):
+            J = min(j >> _SHIFT, nby - 1)
+            for k in range(nz):
+                K = min(k >> _SHIFT, nbz - 1)
+                values[i, j, k] = bricks[((I * nby + J) * nbz + K) * EDGE3 + (i - BRICK * I) * EDGE2
+                                         + (j - BRICK * J) * EDGE + (k - BRICK * K)]
+
+
+@njit(cache=True, nogil=True)
+def _coarse_min(bricks, coarse, I0, I1, J0, J1, K0, K1):
+    """coarse[I, J, K] = the least sample of brick (I, J, K) — samples BRICK·I … BRICK·(I + 1)
+    per axis (ends included, so every corner of every fine cell of the block is in; those past
+    the grid's last hold cap, which leaves the minimum) — for blocks I0 ≤ I ≤ I1 etc."""
+    nbx, nby, nbz = coarse.shape
+    for I in range(I0, I1 + 1):
+        for J in range(J0, J1 + 1):
+            for K in range(K0, K1 + 1):
+                base = ((I * nby + J) * nbz + K) * EDGE3
+                m = np.float32(np.inf)
+                for q in range(base, base + EDGE3):
+                    m = min(m, bricks[q])
+                coarse[I, J, K] = m
+
+
+def _bricks_of(values: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray]:
+    """(bricks F[1], coarse F[2]) of a dense values array (nx, ny, nz)."""
+    nb = np.array([max(1, -(-(n - 1) // BRICK)) for n in values.shape], dtype=np.int64)
+    bricks = np.empty(int(np.prod(nb)) * EDGE3, dtype=np.float32)
+    _pack(values, bricks, nb, cap)
+    coarse = np.empty(tuple(int(n) for n in nb), dtype=np.float32)
+    _coarse_min(bricks, coarse, 0, coarse.shape[0] - 1, 0, coarse.shape[1] - 1, 0, coarse.shape[2] - 1)
+    return bricks, coarse
+
+
+@njit(cache=True, nogil=True)
+def _add_cubes(bricks, nb, nx, ny, nz, ox, oy, oz, h, cap, anchor_x, anchor_y, anchor_z, c, cubes):
+    """Lower the samples within cap of each cube m of `cubes` (m, 3) — the cube
+    anchor + c·[m, m + 1] per axis — to min(old, max(sd_cube, −cap)), in every brick holding
+    them (1, 2, 4 or 8: the aprons duplicate the samples on the bricks' shared faces). Serial,
+    releases the GIL."""
+    nbx, nby, nbz = nb[0], nb[1], nb[2]
+    inv = 1.0 / h
+    hh = 0.5 * c
+    e = hh + cap
+    cap2 = cap * cap
+    for n in range(cubes.shape[0]):
+        cx = anchor_x + (cubes[n, 0] + 0.5) * c
+        cy = anchor_y + (cubes[n, 1] + 0.5) * c
+        cz = anchor_z + (cubes[n, 2] + 0.5) * c
+        i0, i1 = _lo_index((cx - e - ox) * inv, nx), _hi_index((cx + e - ox) * inv, nx)
+        j0, j1 = _lo_index((cy - e - oy) * inv, ny), _hi_index((cy + e - oy) * inv, ny)
+        for i in range(i0, i1 + 1):
+            dx = abs(ox + i * h - cx) - hh
+            gx = max(dx, 0.0)
+            if gx > cap:
+                continue
+            for j in range(j0, j1 + 1):
+                dy = abs(oy + j * h - cy) - hh
+                gy = max(dy, 0.0)
+                g2 = gx * gx + gy * gy
+                if g2 > cap2:
+                    continue
+                rz = hh + math.sqrt(cap2 - g2)  # |z − cz| beyond this: sd_cube > cap
+                k0 = _lo_index((cz - rz - oz) * inv, nz)
+                k1 = _hi_index((cz + rz - oz) * inv, nz)
+                mxy = max(dx, dy)
+                z0 = oz + k0 * h - cz
+                # the bricks holding sample (i, j, ·): I with BRICK·I ≤ i ≤ BRICK·I + BRICK, etc.
+                for I in range(max(0, (i - 1) >> _SHIFT), min(i >> _SHIFT, nbx - 1) + 1):
+                    for J in range(max(0, (j - 1) >> _SHIFT), min(j >> _SHIFT, nby - 1) + 1):
+                        row = (I * nby + J) * nbz * EDGE3 + (i - BRICK * I) * EDGE2 + (j - BRICK * J) * EDGE
+                        for K in range(max(0, (k0 - 1) >> _SHIFT), min(k1 >> _SHIFT, nbz - 1) + 1):
+                            kb = BRICK * K
+                            run = bricks[row + K * EDGE3:row + K * EDGE3 + EDGE]  # samples kb … kb + BRICK
+                            for lk in range(max(k0 - kb, 0), min(k1 - kb, BRICK) + 1):
+                                # col._sd_aabb(x − cx, y − cy, z − cz, hh, hh, hh), its x, y parts
+                                # hoisted; z as z0 + (k − k0)·h, k = kb + lk
+                                dz = abs(z0 + (kb + lk - k0) * h) - hh
+                                gz = max(dz, 0.0)
+                                d = math.sqrt(g2 + gz * gz) + min(max(mxy, dz), 0.0)
+                                run[lk] = min(run[lk], np.float32(max(d, -cap)))
+
+
+# ---------------------------------------------------------------- host side
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool) and type(value).__name__ != "bool_"
+
+
+def _packed_field(fmeta: np.ndarray, bricks: np.ndarray, coarse: np.ndarray):
+    """Read-only views of the three arrays (the owner keeps the writeable handles)."""
+    a, b, c = fmeta.view(), bricks.view(), coarse.view()
+    for x in (a, b, c):
+        x.setflags(write=False)
+    return a, b, c
+
+
+def _fmeta(origin, h: float, radius: float, cap: float, shape=(2, 2, 2)) -> np.ndarray:
+    fm = np.zeros(FM_SIZE)
+    fm[FM_LAST:FM_LAST + 3] = np.asarray(shape, dtype=np.float64) - 1.0
+    fm[FM_ORIGIN:FM_ORIGIN + 3] = origin
+    fm[FM_RES] = h
+    fm[FM_INV] = 1.0 / h
+    fm[FM_RADIUS] = radius
+    fm[FM_CAP] = cap
+    fm[FM_ERR] = HALF_SQRT3 * h + cap * ROUNDING
+    return fm
+
+
+def empty_field(vehicle_radius: float = 0.0, cap: float = 2.0, resolution: float = 0.1):
+    """The packed field of a scene without obstacles: a (2, 2, 2) grid of cap at origin 0 (one
+    brick), so every query returns cap (minus r); the same array types as `DistanceField.packed`."""
+    r = finite("vehicle_radius", vehicle_radius, lo=0.0, unit="[m]")
+    cap = finite("cap", cap, lo=0.0, strict=True, unit="[m]")
+    h = finite("resolution", resolution, lo=0.0, strict=True, unit="[m]")
+    return _packed_field(_fmeta(np.zeros(3), h, r, cap), np.full(EDGE3, cap, dtype=np.float32),
+                         np.full((1, 1, 1), cap, dtype=np.float32))
+
+
+def _boundary_cells(occ: np.ndarray) -> np.ndarray:
+    """(m, 3) int64 indices of the occupied cells with a free (or out-of-grid) face neighbour."""
+    p = np.pad(occ, 1)
+    inner = occ.copy()
+    for ax in range(3):
+        for d in (-1, 1):
+            inner &= np.roll(p, d, axis=ax)[1:-1, 1:-1, 1:-1]
+    return np.ascontiguousarray(np.argwhere(occ & ~inner), dtype=np.int64)
+
+
+class DistanceField:
+    """The signed-distance field of a scene's static obstacles (layout and guarantees: module doc).
+
+    Attributes (read-only): `packed` F = (fmeta, bricks, coarse) for the kernels, `resolution` h [m],
+    `shape` (nx, ny, nz), `origin` (sample 0) [m], `radius` r [m], `cap` [m], `error` err [m],
+    `build_seconds` (wall time of the construction), `revision` (number of updates applied),
+    `outside_cubes` (cubes added outside the region the guarantee covers, see `add_points`).
+    `values()` gives the samples as a dense (nx, ny, nz) array (for tests and plots).
+    """
+
+    __slots__ = ("_fmeta", "_bricks", "_coarse", "_packed", "_build_seconds", "_lock", "_executor", "_marks", "_revision",
+                 "_outside")
+
+    def __init__(self, fmeta: np.ndarray, values: np.ndarray, build_seconds: float = 0.0, *,
+                 copy: bool = True) -> None:
+        """Wraps fmeta (FM_SIZE,) and the dense samples (nx, ny, nz) (prefer `from_scene`): the
+        samples are packed into bricks (a new array); fmeta is copied unless copy=False, and its
+        FM_LAST slots are set from the samples' shape."""
+        fm = np.ascontiguousarray(fmeta, dtype=np.float64)
+        vals = np.asarray(values, dtype=np.float32)
+        if copy or not fm.flags.writeable:
+            fm = fm.copy()
+        if fm.shape != (FM_SIZE,) or vals.ndim != 3 or min(vals.shape) < 2:
+            raise ValueError(f"fmeta, values: shapes {fm.shape}, {vals.shape}: must be ({FM_SIZE},) and "
+                             "(nx, ny, nz) with every n >= 2")
+        fm[FM_LAST:FM_LAST + 3] = np.array(vals.shape, dtype=np.float64) - 1.0
+        self._outside = 0
+        self._fmeta = fm
+        self._bricks, self._coarse = _bricks_of(vals, float(fm[FM_CAP]))
+        self._packed = _packed_field(fm, self._bricks, self._coarse)
+        self._build_seconds = float(build_seconds)
+        self._lock = threading.Lock()
+        self._executor: ThreadPoolExecutor | None = None
+        self._marks: dict[float, set[tuple[int, int, int]]] = {}
+        self._revision = 0
+
+    # -- construction -----------------------------------------------------------------
+    @classmethod
+    def from_scene(cls, scene, resolution: float = 0.1, cap: float = 2.0, max_cells: int = 1 << 24, *,
+                   bounds=None) -> "DistanceField":
+        """The field of `scene`'s static obstacles (a `quadmppi.world.Scene`; where it has moving
+        obstacles, `scene.static()` is used), sampled every `resolution` [m] over scene.bounds()
+        (and `bounds` = (lower, upper) corners [m], e.g. the flight volume of a map that will
+        grow) grown by cap + r; values clamped to ±cap [m]; at most `max_cells` samples (h is
+        coarsened to fit). ValueError naming the argument for a bad value."""
+        from .scene import Scene
+
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene = {type(scene).__name__}: must be a quadmppi.world.Scene")
+        h = finite("resolution", resolution, lo=0.0, strict=True, unit="[m]")
+        cap = finite("cap", cap, lo=0.0, strict=True, unit="[m]")
+        if not _is_int(max_cells) or max_cells < 8:
+            raise ValueError(f"max_cells = {max_cells!r}: must be an integer >= 8 (samples of the grid)")
+        extra = None
+        if bounds is not None:
+            try:
+                lo_b, hi_b = bounds
+            except (TypeError, ValueError):
+                raise ValueError(f"bounds = {bounds!r}: must be (lower, upper), each [x, y, z] [m]") from None
+            from ..validation import vector
+
+            lo_b = np.array(vector("bounds[0]", lo_b, 3, unit="m"))
+            hi_b = np.array(vector("bounds[1]", hi_b, 3, unit="m"))
+            if not (hi_b >= lo_b).all():
+                raise ValueError(f"bounds[1] = {hi_b.tolist()}: must be >= bounds[0] = {lo_b.tolist()} on every axis")
+            extra = (lo_b, hi_b)
+        static = getattr(scene, "static", None)
+        if callable(static):
+            scene = static()
+        t0 = time.perf_counter()
+        r = float(scene.vehicle_radius)
+        if scene.is_empty and extra is None:
+            vals = np.full((2, 2, 2), cap, dtype=np.float32)  # as empty_field
+            return cls(_fmeta(np.zeros(3), h, r, cap), vals, time.perf_counter() - t0, copy=False)
+        corners = [] if scene.is_empty else [scene.bounds()]
+        if extra is not None:
+            corners.append(extra)
+        lo = np.min([c[0] for c in corners], axis=0) - (cap + r)
+        hi = np.max([c[1] for c in corners], axis=0) + (cap + r)
+        span = hi - lo
+
+        def shape_of(step: float) -> np.ndarray:
+            return np.maximum(2, np.ceil(span / step - 1e-9).astype(np.int64) + 1)
+
+        n = shape_of(h)
+        if int(np.prod(n)) > max_cells:
+            h *= (float(np.prod(n)) / max_cells) ** (1.0 / 3.0)
+            n = shape_of(h)
+            while int(np.prod(n)) > max_cells:
+                h *= 1.001
+                n = shape_of(h)
+        vals = np.full(tuple(int(v) for v in n), cap, dtype=np.float32)
+        S = scene.packed()
+        meta, sph, cyl, box, occ, _dist = S
+        cells = _boundary_cells(occ.astype(bool)) if occ.shape[0] > 0 else np.zeros((0, 3), np.int64)
+        _build(vals, float(lo[0]), float(lo[1]), float(lo[2]), h, cap, sph, cyl, box, meta, occ, cells)
+        return cls(_fmeta(lo, h, r, cap, vals.shape), vals, time.perf_counter() - t0, copy=False)
+
+    # -- attributes -------------------------------------------------------------------
+    @property
+    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """F = (fmeta, bricks, coarse): read-only views for the kernels (the bricks and coarse
+        change in place under `add_points`)."""
+        return self._packed
+
+    def values(self) -> np.ndarray:
+        """The samples as a new dense float32 array (nx, ny, nz): values[i, j, k] = G(origin +
+        h·(i, j, k)) (for tests and plots; the kernels read the bricks)."""
+        out = np.empty(self.shape, dtype=np.float32)
+        _unpack(self._bricks, np.array(self._coarse.shape, dtype=np.int64), out)
+        return out
+
+    @property
+    def resolution(self) -> float:
+        return float(self._fmeta[FM_RES])
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(v) + 1 for v in self._fmeta[FM_LAST:FM_LAST + 3])  # type: ignore[return-value]
+
+    @property
+    def origin(self) -> np.ndarray:
+        return self._packed[0][FM_ORIGIN:FM_ORIGIN + 3]
+
+    @property
+    def upper(self) -> np.ndarray:
+        """The far corner of the box, origin + h·(shape − 1) [m]."""
+        return self.origin + self.resolution * (np.array(self.shape) - 1)
+
+    @property
+    def radius(self) -> float:
+        return float(self._fmeta[FM_RADIUS])
+
+    @property
+    def cap(self) -> float:
+        return float(self._fmeta[FM_CAP])
+
+    @property
+    def error(self) -> float:
+        return float(self._fmeta[FM_ERR])
+
+    @property
+    def build_seconds(self) -> float:
+        return self._build_seconds
+
+    @property
+    def revision(self) -> int:
+        return self._revision
+
+    @property
+    def outside_cubes(self) -> int:
+        """Marked cubes not inside the box shrunk by cap: queries outside the box (which
+        return cap) do not see them, so the guarantee does not cover them (rebuild with a
+        larger `bounds`)."""
+        return self._outside
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in DistanceField.__slots__ and not hasattr(self, name):
+            object.__setattr__(self, name, value)
+        elif name in ("_revision", "_executor", "_outside"):
+            object.__setattr__(self, name, value)
+        else:
+            raise AttributeError(f"DistanceField.{name} is read-only")
+
+    def __repr__(self) -> str:
+        return (f"DistanceField(shape={self.shape}, resolution={self.resolution:g}, cap={self.cap:g}, "
+                f"radius={self.radius:g}, origin={self.origin.tolist()}, revision={self._revision})")
+
+    # -- host queries -----------------------------------------------------------------
+    def sd(self, points) -> np.ndarray:
+        """field_sd at each point (..., 3) [m]."""
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim == 0 or p.shape[-1] != 3:
+            raise ValueError(f"points: shape {p.shape}: must be (..., 3) positions [m]")
+        flat = np.ascontiguousarray(p.reshape(-1, 3))
+        out = np.empty(flat.shape[0])
+        field_sd_batch(self._packed, flat, out)
+        return out.reshape(p.shape[:-1])
+
+    def clearance(self, points) -> np.ndarray:
+        """field_clearance at each point (..., 3) [m]."""
+        return self.sd(points) - self.radius
+
+    # -- incremental updates ----------------------------------------------------------
+    def _cube(self, cube) -> float:
+        return self.resolution if cube is None else finite("cube", cube, lo=0.0, strict=True, unit="[m]")
+
+    def cube_lattice(self, cube: float | None = None) -> tuple[np.ndarray, float]:
+        """(anchor, c): cube m of edge c spans anchor + c·[m, m + 1] per axis (anchor = origin − c/2)."""
+        c = self._cube(cube)
+        return self.origin - 0.5 * c, c
+
+    def occupied_cubes(self, cube: float | None = None) -> np.ndarray:
+        """(m, 3) int64 indices of the cubes of edge `cube` marked by `add_points` (sorted)."""
+        c = self._cube(cube)
+        with self._lock:
+            marks = sorted(self._marks.get(c, ()))
+        return np.array(marks, dtype=np.int64).reshape(-1, 3)
+
+    @staticmethod
+    def _points(points) -> np.ndarray:
+        p = np.array(points, dtype=np.float64, copy=True)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points: shape {p.shape}: must be (n, 3) positions [m]")
+        return p
+
+    def add_points(self, points, cube: float | None = None) -> int:
+        """Mark the cubes of edge `cube` [m] (default: the resolution) holding each point (n, 3)
+        [m] as occupied and lower the values within cap of each newly marked cube (module doc).
+        Non-finite points (and any beyond 1e12 m) are dropped. Returns the number of new cubes."""
+        c = self._cube(cube)
+        p = self._points(points)
+        p = p[(np.abs(p) < 1e12).all(axis=1)]  # finite, and cube indices fit int64
+        anchor, _ = self.cube_lattice(c)
+        idx = np.unique(np.floor((p - anchor) / c).astype(np.int64), axis=0)
+        with self._lock:
+            marks = self._marks.setdefault(c, set())
+            new = [t for t in map(tuple, idx.tolist()) if t not in marks]
+            if not new:
+                return 0
+            cubes = np.array(sorted(new), dtype=np.int64).reshape(-1, 3)
+            lower = anchor + c * cubes
+            inner_lo, inner_hi = self.origin + self.cap, self.upper - self.cap
+            self._outside += int(np.count_nonzero(((lower < inner_lo) | (lower + c > inner_hi)).any(axis=1)))
+            o = self.origin
+            nb = np.array(self._coarse.shape, dtype=np.int64)
+            nx, ny, nz = self.shape
+            # (a cube out of reach of the box costs the kernel a few comparisons)
+            _add_cubes(self._bricks, nb, nx, ny, nz, float(o[0]), float(o[1]), float(o[2]), self.resolution, self.cap,
+                       float(anchor[0]), float(anchor[1]), float(anchor[2]), c, cubes)
+            # then the block minima over the samples that may have changed (the fine values
+            # first: a query in between sees the old blocks, i.e. the field before the update)
+            h, n = self.resolution, np.array(self.shape)
+            i0 = np.clip(np.floor((lower.min(axis=0) - self.cap - o) / h).astype(np.int64) - 1, 0, n - 1)
+            i1 = np.clip(np.ceil((lower.max(axis=0) + c + self.cap - o) / h).astype(np.int64) + 1, 0, n - 1)
+            b0 = np.minimum(i0 // COARSE, np.array(self._coarse.shape) - 1)
+            b1 = np.minimum(i1 // COARSE, np.array(self._coarse.shape) - 1)
+            _coarse_min(self._bricks, self._coarse, int(b0[0]), int(b1[0]), int(b0[1]), int(b1[1]), int(b0[2]),
+                        int(b1[2]))
+            marks.update(new)
+            self._revision += 1
+        return len(new)
+
+    def add_points_async(self, points, cube: float | None = None) -> Future:
+        """`add_points` on one background worker thread: a Future of its result. The arguments
+        are checked and the points copied now; the kernel releases the GIL, so the caller runs
+        on meanwhile. Updates run in the order submitted."""
+        p = self._points(points)
+        self._cube(cube)
+        with self._lock:
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="distance-field")
+            ex = self._executor
+        return ex.submit(self.add_points, p, cube)
+
+    def close(self) -> None:
+        """Stop the background worker (after the pending updates)."""
+        ex = self._executor
+        if ex is not None:
+            ex.shutdown(wait=True)
+            self._executor = None
