@@ -107,7 +107,7 @@ def test_exact_at_sample_points():
                   walls=(Wall([-2.0, 1.5], [2.0, 1.5], z_max=2.5, windows=(Window(2.0, 1.2, 0.8, 0.8),)),),
                   grid=voxel_grid(), vehicle_radius=R)
     f = DistanceField.from_scene(scene, resolution=H, cap=1.5)
-    vals = f.values()
+    vals = f.packed[1]
     rng = np.random.default_rng(5)
     idx = np.stack([rng.integers(0, n, 30000) for n in f.shape], 1)
     p = f.origin + H * idx
@@ -134,8 +134,7 @@ def test_outside_box_empty_scene_and_non_finite(fields):
     assert np.array_equal(seg, np.full(2, -cap - R))
 
     empty = DistanceField.from_scene(Scene(vehicle_radius=0.3), resolution=0.2, cap=1.5)
-    assert empty.shape == (2, 2, 2) and np.all(empty.values() == np.float32(1.5))
-    assert np.all(empty.packed[1] == np.float32(1.5))
+    assert empty.shape == (2, 2, 2) and np.all(empty.packed[1] == np.float32(1.5))
     p = np.random.default_rng(0).uniform(-50, 50, (1000, 3))
     assert np.array_equal(empty.sd(p), np.full(1000, 1.5))
     assert np.array_equal(empty.clearance(p), np.full(1000, 1.5 - 0.3))
@@ -153,70 +152,6 @@ def test_max_cells_coarsens_and_keeps_the_bound():
     ex = exact_sd(scene, p)
     use = np.abs(ex) < f.cap - f.resolution
     assert np.abs(f.sd(p)[use] - ex[use]).max() <= f.error
-
-
-def assert_bricks_hold_the_values(f: DistanceField) -> None:
-    """Every brick of F[1] holds the samples 8I … 8I + 8 (per axis) of the dense values — the
-    aprons' duplicates included — and cap past the grid's last sample; F[2] its minima."""
-    V = f.values()
-    nb = f.packed[2].shape
-    assert nb == tuple(max(1, -(-(n - 1) // 8)) for n in f.shape)
-    assert f.packed[1].shape == (int(np.prod(nb)) * 729,) and f.packed[1].dtype == np.float32
-    full = np.full(tuple(8 * n + 1 for n in nb), np.float32(f.cap), np.float32)
-    full[:V.shape[0], :V.shape[1], :V.shape[2]] = V
-    bricks = f.packed[1].reshape(*nb, 9, 9, 9)
-    ii = 8 * np.arange(nb[0])[:, None] + np.arange(9)
-    jj = 8 * np.arange(nb[1])[:, None] + np.arange(9)
-    kk = 8 * np.arange(nb[2])[:, None] + np.arange(9)
-    want = full[ii[:, None, None, :, None, None], jj[None, :, None, None, :, None], kk[None, None, :, None, None, :]]
-    assert np.array_equal(bricks, want)
-    assert np.array_equal(f.packed[2], bricks.min(axis=(3, 4, 5)))
-
-
-def reference_sd(f: DistanceField, p: np.ndarray) -> np.ndarray:
-    """field_sd by the dense formula (numpy): float32 differences of neighbouring samples,
-    weighted in float64, z then y then x; cap outside the box."""
-    V = f.values()
-    n = np.array(f.shape)
-    u = (p - f.origin) * f.packed[0][fd.FM_INV]  # as the queries: times 1/h
-    inside = np.all((u >= 0) & (u <= n - 1), axis=1)
-    u = np.where(inside[:, None], u, 0.0)
-    a = np.minimum(u.astype(np.int64), n - 2)
-    t = u - a
-    i, j, k = a.T
-    fx, fy, fz = t.T
-
-    def ln(i0, j0):
-        return V[i0, j0, k] + fz * (V[i0, j0, k + 1] - V[i0, j0, k])
-
-    c00, c01, c10, c11 = ln(i, j), ln(i, j + 1), ln(i + 1, j), ln(i + 1, j + 1)
-    c0 = c00 + fy * (c01 - c00)
-    c1 = c10 + fy * (c11 - c10)
-    return np.where(inside, c0 + fx * (c1 - c0), f.cap)
-
-
-@pytest.mark.parametrize("name", ["cylinder", "wall_window", "voxel_grid"])
-def test_bricks_layout_and_interpolation_match_the_dense_formula(name, fields):
-    scene, f = fields[name]
-    assert_bricks_hold_the_values(f)
-    rng = np.random.default_rng(17)
-    lo, hi = f.origin, f.upper
-    p = rng.uniform(lo - 0.3, hi + 0.3, (30000, 3))
-    p[:2000] = lo + f.resolution * rng.integers(0, np.array(f.shape), (2000, 3))  # samples, brick faces
-    p[2000:2500, 0], p[2500:3000, 1], p[3000:3500, 2] = hi[0], hi[1], hi[2]  # the far faces
-    assert np.array_equal(f.sd(p), reference_sd(f, p))  # bit for bit
-    inside = np.all((p >= lo) & (p <= hi), axis=1)
-    clamped = np.array([fd.field_sd_clamped(f.packed, *q) for q in p[:5000]])
-    assert np.array_equal(clamped[inside[:5000]], f.sd(p[:5000])[inside[:5000]])
-
-
-def test_values_round_trip_through_the_constructor():
-    f = DistanceField.from_scene(SCENES["wall_window"](), resolution=0.15, cap=1.0)
-    g = DistanceField(f.packed[0], f.values())
-    assert g.shape == f.shape and np.array_equal(g.packed[1], f.packed[1]) and np.array_equal(g.packed[2], f.packed[2])
-    assert np.array_equal(g.packed[0], f.packed[0])
-    with pytest.raises(ValueError, match=r"must be \(11,\) and \(nx, ny, nz\)"):
-        DistanceField(f.packed[0], f.values()[:, :, 0])
 
 
 # ---------------------------------------------------------------- segments
@@ -335,10 +270,10 @@ def union_scene(f: DistanceField) -> Scene:
 
 def test_add_points_matches_the_union_and_only_lowers():
     f = DistanceField.from_scene(BASE, resolution=H, cap=1.0, bounds=VOLUME)
-    before = f.values()
+    before = f.packed[1].copy()
     pts = scan(1)
     new = f.add_points(pts)
-    after = f.values()
+    after = f.packed[1].copy()
     cubes = f.occupied_cubes()
     assert new == len(cubes) > 100 and f.revision == 1 and f.outside_cubes == 0
     assert np.all(after <= before) and np.any(after < before - 0.1)
@@ -360,35 +295,32 @@ def test_add_points_matches_the_union_and_only_lowers():
     use = np.abs(exq) < f.cap - H
     assert np.abs(f.sd(p)[use] - exq[use]).max() <= f.error
     # the same points again: nothing new, nothing changes
-    assert f.add_points(pts) == 0 and np.array_equal(f.values(), after)
+    assert f.add_points(pts) == 0 and np.array_equal(f.packed[1], after)
     # a second scan lowers further, never raises
     f.add_points(scan(2))
-    assert np.all(f.values() <= after)
-    assert_bricks_hold_the_values(f)
+    assert np.all(f.packed[1] <= after)
     # cubes outside the region the box covers are counted
-    last = f.values()
+    last = f.packed[1].copy()
     assert f.add_points(np.array([[f.upper[0] - 0.3, 0.0, 1.0], [np.nan, 0.0, 0.0], [1e4, 0.0, 1.0]])) == 2
-    assert f.outside_cubes == 2 and np.all(f.values() <= last)
-    assert_bricks_hold_the_values(f)
+    assert f.outside_cubes == 2 and np.all(f.packed[1] <= last)
 
 
 def test_add_points_async_equals_sync_and_readers_see_between_old_and_new():
     a = DistanceField.from_scene(BASE, resolution=H, cap=1.0, bounds=VOLUME)
     b = DistanceField.from_scene(BASE, resolution=H, cap=1.0, bounds=VOLUME)
-    old = b.values()
+    old = b.packed[1].copy()
     counts = [a.add_points(scan(s)) for s in (1, 2, 3)]
-    final = a.values()
+    final = a.packed[1]
     futures = [b.add_points_async(scan(s)) for s in (1, 2, 3)]
     probe = np.random.default_rng(1).integers(0, np.array(b.shape), (4000, 3))
     idx = tuple(probe.T)
     seen = 0
     while not futures[-1].done() or seen == 0:  # the control loop keeps reading meanwhile
-        snap = b.values()[idx]
+        snap = b.packed[1][idx]
         assert np.all(snap <= old[idx]) and np.all(snap >= final[idx])
         seen += 1
     assert [fu.result(timeout=60) for fu in futures] == counts
-    assert np.array_equal(b.values(), final)
-    assert_bricks_hold_the_values(b)
+    assert np.array_equal(b.packed[1], final)
     assert b.revision == 3 and threading.current_thread() is threading.main_thread()
     assert np.array_equal(b.occupied_cubes(), a.occupied_cubes())
     b.close()
@@ -431,9 +363,7 @@ def test_bad_update_arguments_name_the_field():
     with pytest.raises(AttributeError):
         f.resolution = 0.3
     with pytest.raises(ValueError):
-        f.packed[1][0] = 0.0  # the kernels' view is read-only
-    with pytest.raises(ValueError):
-        f.packed[2][0, 0, 0] = 0.0
+        f.packed[1][0, 0, 0] = 0.0  # the kernels' view is read-only
 
 
 # ---------------------------------------------------------------- device code

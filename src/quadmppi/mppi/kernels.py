@@ -9,7 +9,9 @@ from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..model.dynamics import P_SIZE, feasible_input, rk4_step
-from .cost import C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
+from ..world.collision import obstacle_count
+from ..world.field import FM_RADIUS, field_sd_clamped
+from .cost import C_EXACT, C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
@@ -129,6 +131,9 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
     h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
     obstacles = has_obstacles(S, Q)
+    # `cost.end_clearance`'s test, made once here rather than in every lane's call
+    use_field = C[C_EXACT] == 0.0 and obstacle_count(S) > 0
+    r_field = F[0][FM_RADIUS]
     # the blocks of each component: component c has ceil(size_c / LANES) of them
     first = np.zeros(G1 + 1, np.int64)
     for c in range(G1):
@@ -147,7 +152,7 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
                 W[r, i] = x0[r]
             W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
             W[R_COST, i] = 0.0
-        c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2]) if obstacles else 0.0
+        c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])
         for i in range(LANES):
             W[R_CLR, i] = c0
         # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
@@ -183,8 +188,12 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
                 W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
                 W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
             if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
-                for i in range(n):  # the field at the steps' ends: one branch-free loop (vectorises)
-                    E[i] = end_clearance(C, S, F, W[0, i], W[1, i], W[2, i])
+                if use_field:  # the field at the steps' ends (`cost.end_clearance`): a branch-free loop
+                    for i in range(n):
+                        E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
+                else:
+                    for i in range(n):
+                        E[i] = math.inf
                 for i in range(n):
                     W[R_COST, i] += obstacle_cost(C, S, F, Q, j, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
                                                   W[0, i], W[1, i], W[2, i], W[R_CLR, i], E[i])

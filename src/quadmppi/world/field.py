@@ -4,35 +4,16 @@ clearance queries whose cost does not depend on the obstacles (1 pillar, 1000, o
 The packed field is a tuple of three plain arrays, the same types for every scene (so one
 compiled kernel serves them all, the empty scene included):
 
-    F[0] fmeta   float64 (11,)        FM_* slots below
-    F[1] bricks  float32 (nbx·nby·nbz·729,)  the samples G(origin + h (i, j, k)) in bricks (below)
-    F[2] coarse  float32 (nbx, nby, nbz) the least sample of each brick, i.e. over each block of
-                 8³ fine cells (its 9³ samples): since the interpolant lies between its corners'
-                 values, field_sd ≥ coarse anywhere in the block — one read of a small,
-                 cache-resident array proves a rollout step clear (`field_segment_bound`)
+    F[0] fmeta   float64 (8,)         FM_* slots below
+    F[1] values  float32 (nx, ny, nz) values[i, j, k] = G(origin + h (i, j, k))
+    F[2] coarse  float32 (⌈(nx−1)/8⌉, …) the least value over each block of 8³ fine cells (its
+                 9³ samples): since the interpolant lies between its corners' values, field_sd ≥
+                 coarse anywhere in the block — one read of a small, cache-resident array proves
+                 a rollout step clear (`field_segment_bound`)
 
-with nbx = max(1, ⌈(nx − 1)/8⌉) etc. All are read-only views (`DistanceField.add_points` writes
-through its own writeable handles). Sample point (i, j, k) is origin + h·(i, j, k): FM_ORIGIN
-is sample 0 itself (not a cell corner), and the box the field covers is
-[origin, origin + h·(n − 1)]; (nx, ny, nz) = fmeta[FM_LAST:FM_LAST + 3] + 1.
-
-Layout of F[1]. The grid of cells is cut into bricks of B = 8 cells per edge (`BRICK`). Brick
-(I, J, K) stores the 9³ = 729 samples 8I … 8I + 8 × 8J … 8J + 8 × 8K … 8K + 8 (its cells'
-corners, the far faces included: an apron, so the samples on faces shared by two bricks are
-stored in both, those on edges in 4, at corners in 8; samples past the grid's last one hold
-cap and are never read) as one contiguous block at offset ((I·nby + J)·nbz + K)·729, sample
-(8I + a, 8J + b, 8K + c) at a·81 + b·9 + c in it. The 8 corners of any cell thus lie in one
-2.9 KB block, at fixed offsets 0, 1, 9, 10, 81, 82, 90, 91 from its lowest corner, instead of
-in four rows up to ny·nz·4 bytes apart; nby and nbz are read from F[2]'s shape. The cost is
-memory: about (9/8)³ ≈ 1.42× the dense array plus the padding of the last bricks (forest,
-395 × 285 × 149 samples: 99.7 MB for 67.1 MB). `DistanceField.values()` unpacks the dense
-(nx, ny, nz) array. Measured (2-core machine, forest field, one thread, interleaved runs): a
-serial sphere-tracing chain (each lookup's point depending on the last) ≈ 8 % faster than the
-dense layout, a loop of 64 independent lookups near the path ≈ 20 % faster; lookups scattered
-uniformly over the whole box ≈ 10 % slower (the larger footprint). A flat array with constant
-offsets compiled to faster loads than a 6-D (nbx, nby, nbz, 9, 9, 9) view (runtime strides);
-bricks of 16 were no faster than 8. Quantised int16 samples (half the footprint) gave no
-consistent gain, so the samples stay float32.
+Both are read-only views (`DistanceField.add_points` writes the values through its own
+writeable handle). Sample point (i, j, k) is origin + h·(i, j, k): FM_ORIGIN is sample 0
+itself (not a cell corner), and the box the field covers is [origin, origin + h·(n − 1)].
 
 What is stored. With sd_O the signed distance to obstacle piece O (negative inside) and
 
@@ -56,7 +37,6 @@ Slots of fmeta:
     FM_RADIUS  5   vehicle radius r, subtracted by `field_clearance` [m]
     FM_CAP     6   cap: values are clamped to [−cap, cap]; outside the box a query gives cap [m]
     FM_ERR     7   err = (√3/2)·h + cap·2⁻²²: bound on |field_sd − G| (below) [m]
-    FM_LAST    8   3 entries: n − 1 per axis, the last sample's index (stored as a float)
 
 The box is `scene.bounds()` grown by cap + r on every side (by `bounds=` too, if given), so
 outside it f ≥ cap + r ≥ cap: a query there returns cap, which is G there, and the samples
@@ -82,9 +62,8 @@ Resolution. h = `resolution` unless the box would need more than `max_cells` sam
 grows (by the cube root of the excess, then in 0.1 % steps) until it fits, and err grows
 with it. `DistanceField.resolution` is the h used.
 
-Construction (`DistanceField.from_scene`): values, in a dense (nx, ny, nz) array, start at
-cap; a parallel Numba loop (`prange`) over blocks of 4 x-slices lowers them obstacle by
-obstacle; a parallel loop over the x-layers of bricks then packs them (`_pack`). Each block visits only
+Construction (`DistanceField.from_scene`): values start at cap; a parallel Numba loop
+(`prange`) over blocks of 4 x-slices lowers them obstacle by obstacle. Each block visits only
 the samples within an obstacle's bounding box grown by cap (outside it sd_O ≥ cap, which
 the clamp turns into the initial value anyway; for spheres, cylinders and cubes also only
 the (x, y) columns within cap), so the work is ∝ the obstacles' grown volume, not the box's.
@@ -96,9 +75,8 @@ visited: the nearest point of a union of cubes, seen from outside, lies on such 
 a unit-step path from a cube holding that point to the free cube beyond it, the cube before
 the first free one holds the point and has a free face neighbour). Samples inside occupied
 cells take that cell's depth, as `collision.grid_sd` does. Where the scene has moving
-obstacles, `scene.static()` is used. Measured (2-core machine, warm, without the packing):
-150 cylinders over 25 m × 15 m × 10 m at h = 0.1 m (8.9 M samples) ≈ 0.06–0.1 s; `voxel_demo`
-≈ 0.04 s.
+obstacles, `scene.static()` is used. Measured (2-core machine, warm): 150 cylinders over
+25 m × 15 m × 10 m at h = 0.1 m (8.9 M samples) ≈ 0.06–0.1 s; `voxel_demo` ≈ 0.04 s.
 
 Queries (scalar Numba functions, inline, no allocation, no exceptions):
 
@@ -133,10 +111,7 @@ cube=None)` marks the cubes of edge c (default h) holding the points as occupied
 spans anchor + c·[m, m + 1] per axis with anchor = origin − c/2 (for c = h each sample is
 a cube centre; `cube_lattice`, `occupied_cubes`). For each new cube (one already marked is
 skipped; non-finite points are dropped) an njit(nogil=True) kernel lowers the values of the
-samples within cap of the cube to min(old, max(sd_cube, −cap)), in every brick that holds
-them (the aprons' duplicates included, so all copies of a sample agree once the update is
-done; for each (i, j) column the bricks' runs along z are contiguous, so the innermost loop
-vectorises), then the minima F[2] of the bricks touched. The update radius is cap,
+samples within cap of the cube to min(old, max(sd_cube, −cap)): the update radius is cap,
 the exact one, since farther samples have sd_cube ≥ cap ≥ their value. (A smaller radius U
 would leave samples in (U, cap] above the new true distance; sphere tracing would then
 step over the new cube. It is sound only if the queries read min(value, U) — the field of
@@ -147,21 +122,19 @@ samples it reaches, but a query outside the box still returns cap, so the guaran
 not cover it; `outside_cubes` counts such cubes. Build with `bounds=` covering the flight
 volume when the map will grow.
 
-Values only decrease: each stored sample is rewritten with min(old, new) (an unchanged one
-with its own bits), so a rollout kernel reading concurrently sees at every sample it reads
-either the old value or the new one (aligned 4-byte stores do not tear; the copies of one
-sample in neighbouring bricks may momentarily differ, each old or new): a field between the
-old and the new (each of its samples ≥ the new field's and ≤ the old's), never one above the
-old. `add_points_async`
+Values only decrease: each sample is rewritten with min(old, new) (an unchanged one with its
+own bits), so a rollout kernel reading concurrently sees at every sample either the old value
+or the new one (aligned 4-byte stores do not tear): a field between the old and the new
+(each of its samples ≥ the new field's and ≤ the old's), never one above the old. `add_points_async`
 runs `add_points` on one background worker thread; the kernel releases the GIL, so the
 control loop keeps running. Updates are serialised by a lock (the read–min–write of two
 updates must not interleave). The kernel is serial, not `prange`: Numba's default threading
 layer cannot run two parallel regions from two threads at once. After an update a CUDA
-copy of the bricks and coarse must be uploaded again (`revision` counts the updates).
+copy of the values must be uploaded again (`revision` counts the updates).
 
-CUDA: the queries use only scalar maths, integer shifts and masks, loops and numeric array
-indexing, so they compile unchanged as device functions: pass fmeta, bricks and coarse as
-separate kernel arguments and rebuild `F = (fmeta, bricks, coarse)` inside the kernel.
+CUDA: the queries use only scalar maths, loops and numeric array indexing, so they compile
+unchanged as device functions: pass fmeta and values as separate kernel arguments and
+rebuild `F = (fmeta, values, coarse)` inside the kernel.
 """
 from __future__ import annotations
 
@@ -190,16 +163,9 @@ FM_INV = 4  # 1/h [1/m]
 FM_RADIUS = 5  # vehicle radius r subtracted by the clearance queries [m]
 FM_CAP = 6  # values clamped to [-cap, cap] [m]
 FM_ERR = 7  # |field_sd - G| <= err = (√3/2) h + cap 2^-22 [m]
-FM_LAST = 8  # 3 entries: n − 1 per axis, the last sample's index (a float) [samples]
-FM_SIZE = 11
+FM_SIZE = 8
 
-BRICK = 8  # cells per edge of a brick of F[1] (and of a block of F[2], the coarse lower bounds)
-COARSE = BRICK
-EDGE = BRICK + 1  # samples per edge of a brick, the apron included
-EDGE2 = EDGE * EDGE
-EDGE3 = EDGE2 * EDGE  # 729 float32 samples, 2916 bytes a brick
-_SHIFT = 3  # log2(BRICK)
-_MASK = BRICK - 1
+COARSE = 8  # fine cells per edge of a block of F[2] (the coarse lower bounds)
 MAX_TRACE_STEPS = 64  # sphere-tracing floor step max(h/2, L/64): at most 65 samples a segment
 HALF_SQRT3 = 0.8660254037844386
 ROUNDING = 2.0 ** -22  # float32 storage slack of FM_ERR, relative to cap
@@ -210,54 +176,45 @@ _jit = njit(cache=True, inline="always")
 
 # ---------------------------------------------------------------- queries (device-safe)
 @_jit
-def _interp(v, nby, nbz, a, b, c, fx, fy, fz):
-    """The trilinear interpolant of cell (a, b, c) (0 ≤ a ≤ n − 2 per axis) at fractional
-    coordinates (fx, fy, fz), read from the bricks v = F[1] (nby × nbz bricks per x-layer):
-    the cell's 8 corners lie in the brick of its lowest corner, at offsets 0, 1, EDGE,
-    EDGE + 1, EDGE2, … from that corner's."""
-    o = np.uint64((((a >> _SHIFT) * nby + (b >> _SHIFT)) * nbz + (c >> _SHIFT)) * EDGE3
-                  + (a & _MASK) * EDGE2 + (b & _MASK) * EDGE + (c & _MASK))
-    # unsigned offsets: no negative-index wrap-around code on the loads (o ≥ 0 here)
-    v000 = v[o]
-    v001 = v[o + np.uint64(1)]
-    v010 = v[o + np.uint64(EDGE)]
-    v011 = v[o + np.uint64(EDGE + 1)]
-    v100 = v[o + np.uint64(EDGE2)]
-    v101 = v[o + np.uint64(EDGE2 + 1)]
-    v110 = v[o + np.uint64(EDGE2 + EDGE)]
-    v111 = v[o + np.uint64(EDGE2 + EDGE + 1)]
-    c00 = v000 + fz * (v001 - v000)
-    c01 = v010 + fz * (v011 - v010)
-    c10 = v100 + fz * (v101 - v100)
-    c11 = v110 + fz * (v111 - v110)
-    c0 = c00 + fy * (c01 - c00)
-    c1 = c10 + fy * (c11 - c10)
-    return c0 + fx * (c1 - c0)
-
-
-@_jit
 def field_sd(F, x, y, z):
     """Trilinear interpolation of the stored signed distance G at p [m] (r not subtracted):
     within fmeta[FM_ERR] of G; cap outside the box; −cap for a non-finite p (collision)."""
     fm = F[0]
     v = F[1]
-    cv = F[2]
     inv = fm[FM_INV]
-    hx, hy, hz = fm[FM_LAST], fm[FM_LAST + 1], fm[FM_LAST + 2]
     u = (x - fm[FM_ORIGIN]) * inv
     w = (y - fm[FM_ORIGIN + 1]) * inv
     t = (z - fm[FM_ORIGIN + 2]) * inv
+    nx, ny, nz = v.shape
     # NaN fails every comparison, ±inf the upper or lower one: both leave by this branch
-    if not (u >= 0.0 and w >= 0.0 and t >= 0.0 and u <= hx and w <= hy and t <= hz):
+    if not (u >= 0.0 and w >= 0.0 and t >= 0.0 and u <= nx - 1 and w <= ny - 1 and t <= nz - 1):
         cap = fm[FM_CAP]
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
             return cap
         return -cap
-    # the cell: int(u), but the last one (n − 2) on the far face
-    a = int(min(u, hx - 1.0))
-    b = int(min(w, hy - 1.0))
-    c = int(min(t, hz - 1.0))
-    return _interp(v, cv.shape[1], cv.shape[2], a, b, c, u - a, w - b, t - c)
+    a = int(u)
+    b = int(w)
+    c = int(t)
+    a = nx - 2 if a > nx - 2 else a
+    b = ny - 2 if b > ny - 2 else b
+    c = nz - 2 if c > nz - 2 else c
+    fx = u - a
+    fy = w - b
+    fz = t - c
+    # unsigned indices: no negative-index wrap-around code on the loads (0 ≤ a ≤ nx − 2 here)
+    i = np.uint64(a)
+    j = np.uint64(b)
+    k = np.uint64(c)
+    i1 = i + np.uint64(1)
+    j1 = j + np.uint64(1)
+    k1 = k + np.uint64(1)
+    c00 = v[i, j, k] + fz * (v[i, j, k1] - v[i, j, k])
+    c01 = v[i, j1, k] + fz * (v[i, j1, k1] - v[i, j1, k])
+    c10 = v[i1, j, k] + fz * (v[i1, j, k1] - v[i1, j, k])
+    c11 = v[i1, j1, k] + fz * (v[i1, j1, k1] - v[i1, j1, k])
+    c0 = c00 + fy * (c01 - c00)
+    c1 = c10 + fy * (c11 - c10)
+    return c0 + fx * (c1 - c0)
 
 
 @_jit
@@ -267,19 +224,34 @@ def field_sd_clamped(F, x, y, z):
     field_sd. A non-finite coordinate reads some sample of the box (callers test finiteness)."""
     fm = F[0]
     v = F[1]
-    cv = F[2]
     inv = fm[FM_INV]
-    hx, hy, hz = fm[FM_LAST], fm[FM_LAST + 1], fm[FM_LAST + 2]
+    nx, ny, nz = v.shape
+    hx, hy, hz = nx - 1.0, ny - 1.0, nz - 1.0
     u = (x - fm[FM_ORIGIN]) * inv
     w = (y - fm[FM_ORIGIN + 1]) * inv
     t = (z - fm[FM_ORIGIN + 2]) * inv
     u = 0.0 if not (u > 0.0) else (hx if u > hx else u)
     w = 0.0 if not (w > 0.0) else (hy if w > hy else w)
     t = 0.0 if not (t > 0.0) else (hz if t > hz else t)
-    a = int(min(u, hx - 1.0))
-    b = int(min(w, hy - 1.0))
-    c = int(min(t, hz - 1.0))
-    return _interp(v, cv.shape[1], cv.shape[2], a, b, c, u - a, w - b, t - c)
+    a = min(int(u), nx - 2)
+    b = min(int(w), ny - 2)
+    c = min(int(t), nz - 2)
+    fx = u - a
+    fy = w - b
+    fz = t - c
+    i = np.uint64(a)
+    j = np.uint64(b)
+    k = np.uint64(c)
+    i1 = i + np.uint64(1)
+    j1 = j + np.uint64(1)
+    k1 = k + np.uint64(1)
+    c00 = v[i, j, k] + fz * (v[i, j, k1] - v[i, j, k])
+    c01 = v[i, j1, k] + fz * (v[i, j1, k1] - v[i, j1, k])
+    c10 = v[i1, j, k] + fz * (v[i1, j, k1] - v[i1, j, k])
+    c11 = v[i1, j1, k] + fz * (v[i1, j1, k1] - v[i1, j1, k])
+    c0 = c00 + fy * (c01 - c00)
+    c1 = c10 + fy * (c11 - c10)
+    return c0 + fx * (c1 - c0)
 
 
 @_jit
@@ -293,22 +265,24 @@ def field_clearance(F, x, y, z):
 def coarse_sd(F, x, y, z):
     """A lower bound of field_sd over the coarse block holding p (F[2], module doc): the least
     sample of the COARSE³ fine cells of p's block; cap outside the box, −cap for non-finite p."""
-    fm = F[0]
-    cv = F[2]
+    fm, v, cv = F
     inv = fm[FM_INV]
-    hx, hy, hz = fm[FM_LAST], fm[FM_LAST + 1], fm[FM_LAST + 2]
     u = (x - fm[FM_ORIGIN]) * inv
     w = (y - fm[FM_ORIGIN + 1]) * inv
     t = (z - fm[FM_ORIGIN + 2]) * inv
-    if not (u >= 0.0 and w >= 0.0 and t >= 0.0 and u <= hx and w <= hy and t <= hz):
+    nx, ny, nz = v.shape
+    if not (u >= 0.0 and w >= 0.0 and t >= 0.0 and u <= nx - 1 and w <= ny - 1 and t <= nz - 1):
         cap = fm[FM_CAP]
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
             return cap
         return -cap
-    a = int(min(u, hx - 1.0))
-    b = int(min(w, hy - 1.0))
-    c = int(min(t, hz - 1.0))
-    return cv[np.uint64(a >> _SHIFT), np.uint64(b >> _SHIFT), np.uint64(c >> _SHIFT)]
+    a = int(u)
+    b = int(w)
+    c = int(t)
+    a = nx - 2 if a > nx - 2 else a
+    b = ny - 2 if b > ny - 2 else b
+    c = nz - 2 if c > nz - 2 else c
+    return cv[np.uint64(a // COARSE), np.uint64(b // COARSE), np.uint64(c // COARSE)]
 
 
 @_jit
@@ -571,76 +545,35 @@ def _build_block(values, b0, ox, oy, oz, h, cap, sph, cyl, box, gmeta, occ, cell
                                                    z - (goz + (ck + 0.5) * gh), ghh, ghh, ghh), cap)
 
 
-@njit(cache=True, parallel=True)
-def _pack(values, bricks, nb, cap):
-    """bricks (nbx·nby·nbz·EDGE3,) from the dense values (nx, ny, nz): brick (I, J, K) holds the
-    samples BRICK·I … BRICK·I + BRICK per axis (module doc); samples past the grid's last hold cap.
-    Parallel over the x-layers of bricks."""
-    nx, ny, nz = values.shape
-    nbx, nby, nbz = nb[0], nb[1], nb[2]
-    c32 = np.float32(cap)
-    for I in prange(nbx):
-        for J in range(nby):
-            for K in range(nbz):
-                base = ((I * nby + J) * nbz + K) * EDGE3
-                for li in range(EDGE):
-                    i = I * BRICK + li
-                    for lj in range(EDGE):
-                        j = J * BRICK + lj
-                        row = base + li * EDGE2 + lj * EDGE
-                        for lk in range(EDGE):
-                            k = K * BRICK + lk
-                            bricks[row + lk] = values[i, j, k] if i < nx and j < ny and k < nz else c32
-
-
 @njit(cache=True, nogil=True)
-def _unpack(bricks, nb, values):
-    """The dense values (nx, ny, nz) from the bricks (each sample from its first brick)."""
+def _coarse_min(values, coarse, I0, I1, J0, J1, K0, K1):
+    """coarse[I, J, K] = min of values over samples COARSE·I … COARSE·(I + 1) (ends included, so
+    every corner of every fine cell of the block is in), for blocks I0 ≤ I ≤ I1 etc."""
     nx, ny, nz = values.shape
-    nby, nbz = nb[1], nb[2]
-    for i in range(nx):
-        I = min(i >> _SHIFT, nb[0] - 1)
-        for j in range(ny):
-            J = min(j >> _SHIFT, nby - 1)
-            for k in range(nz):
-                K = min(k >> _SHIFT, nbz - 1)
-                values[i, j, k] = bricks[((I * nby + J) * nbz + K) * EDGE3 + (i - BRICK * I) * EDGE2
-                                         + (j - BRICK * J) * EDGE + (k - BRICK * K)]
-
-
-@njit(cache=True, nogil=True)
-def _coarse_min(bricks, coarse, I0, I1, J0, J1, K0, K1):
-    """coarse[I, J, K] = the least sample of brick (I, J, K) — samples BRICK·I … BRICK·(I + 1)
-    per axis (ends included, so every corner of every fine cell of the block is in; those past
-    the grid's last hold cap, which leaves the minimum) — for blocks I0 ≤ I ≤ I1 etc."""
-    nbx, nby, nbz = coarse.shape
     for I in range(I0, I1 + 1):
         for J in range(J0, J1 + 1):
             for K in range(K0, K1 + 1):
-                base = ((I * nby + J) * nbz + K) * EDGE3
                 m = np.float32(np.inf)
-                for q in range(base, base + EDGE3):
-                    m = min(m, bricks[q])
+                for i in range(COARSE * I, min(COARSE * (I + 1), nx - 1) + 1):
+                    for j in range(COARSE * J, min(COARSE * (J + 1), ny - 1) + 1):
+                        for k in range(COARSE * K, min(COARSE * (K + 1), nz - 1) + 1):
+                            m = min(m, values[i, j, k])
                 coarse[I, J, K] = m
 
 
-def _bricks_of(values: np.ndarray, cap: float) -> tuple[np.ndarray, np.ndarray]:
-    """(bricks F[1], coarse F[2]) of a dense values array (nx, ny, nz)."""
-    nb = np.array([max(1, -(-(n - 1) // BRICK)) for n in values.shape], dtype=np.int64)
-    bricks = np.empty(int(np.prod(nb)) * EDGE3, dtype=np.float32)
-    _pack(values, bricks, nb, cap)
-    coarse = np.empty(tuple(int(n) for n in nb), dtype=np.float32)
-    _coarse_min(bricks, coarse, 0, coarse.shape[0] - 1, 0, coarse.shape[1] - 1, 0, coarse.shape[2] - 1)
-    return bricks, coarse
+def _coarse_of(values: np.ndarray) -> np.ndarray:
+    """The block minima F[2] of a values array."""
+    shape = tuple(max(1, -(-(n - 1) // COARSE)) for n in values.shape)
+    coarse = np.empty(shape, dtype=np.float32)
+    _coarse_min(values, coarse, 0, shape[0] - 1, 0, shape[1] - 1, 0, shape[2] - 1)
+    return coarse
 
 
 @njit(cache=True, nogil=True)
-def _add_cubes(bricks, nb, nx, ny, nz, ox, oy, oz, h, cap, anchor_x, anchor_y, anchor_z, c, cubes):
+def _add_cubes(values, ox, oy, oz, h, cap, anchor_x, anchor_y, anchor_z, c, cubes):
     """Lower the samples within cap of each cube m of `cubes` (m, 3) — the cube
-    anchor + c·[m, m + 1] per axis — to min(old, max(sd_cube, −cap)), in every brick holding
-    them (1, 2, 4 or 8: the aprons duplicate the samples on the bricks' shared faces). Serial,
-    releases the GIL."""
-    nbx, nby, nbz = nb[0], nb[1], nb[2]
+    anchor + c·[m, m + 1] per axis — to min(old, max(sd_cube, −cap)). Serial, releases the GIL."""
+    nx, ny, nz = values.shape
     inv = 1.0 / h
     hh = 0.5 * c
     e = hh + cap
@@ -666,21 +599,14 @@ def _add_cubes(bricks, nb, nx, ny, nz, ox, oy, oz, h, cap, anchor_x, anchor_y, a
                 k0 = _lo_index((cz - rz - oz) * inv, nz)
                 k1 = _hi_index((cz + rz - oz) * inv, nz)
                 mxy = max(dx, dy)
+                run = values[i, j, k0:k1 + 1]  # a contiguous run: the loop below vectorises
                 z0 = oz + k0 * h - cz
-                # the bricks holding sample (i, j, ·): I with BRICK·I ≤ i ≤ BRICK·I + BRICK, etc.
-                for I in range(max(0, (i - 1) >> _SHIFT), min(i >> _SHIFT, nbx - 1) + 1):
-                    for J in range(max(0, (j - 1) >> _SHIFT), min(j >> _SHIFT, nby - 1) + 1):
-                        row = (I * nby + J) * nbz * EDGE3 + (i - BRICK * I) * EDGE2 + (j - BRICK * J) * EDGE
-                        for K in range(max(0, (k0 - 1) >> _SHIFT), min(k1 >> _SHIFT, nbz - 1) + 1):
-                            kb = BRICK * K
-                            run = bricks[row + K * EDGE3:row + K * EDGE3 + EDGE]  # samples kb … kb + BRICK
-                            for lk in range(max(k0 - kb, 0), min(k1 - kb, BRICK) + 1):
-                                # col._sd_aabb(x − cx, y − cy, z − cz, hh, hh, hh), its x, y parts
-                                # hoisted; z as z0 + (k − k0)·h, k = kb + lk
-                                dz = abs(z0 + (kb + lk - k0) * h) - hh
-                                gz = max(dz, 0.0)
-                                d = math.sqrt(g2 + gz * gz) + min(max(mxy, dz), 0.0)
-                                run[lk] = min(run[lk], np.float32(max(d, -cap)))
+                for kk in range(run.shape[0]):
+                    # col._sd_aabb(x − cx, y − cy, z − cz, hh, hh, hh), its x, y parts hoisted
+                    dz = abs(z0 + kk * h) - hh
+                    gz = max(dz, 0.0)
+                    d = math.sqrt(g2 + gz * gz) + min(max(mxy, dz), 0.0)
+                    run[kk] = min(run[kk], np.float32(max(d, -cap)))
 
 
 # ---------------------------------------------------------------- host side
@@ -688,17 +614,18 @@ def _is_int(value) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool) and type(value).__name__ != "bool_"
 
 
-def _packed_field(fmeta: np.ndarray, bricks: np.ndarray, coarse: np.ndarray):
+def _packed_field(fmeta: np.ndarray, values: np.ndarray, coarse: np.ndarray | None = None):
     """Read-only views of the three arrays (the owner keeps the writeable handles)."""
-    a, b, c = fmeta.view(), bricks.view(), coarse.view()
+    if coarse is None:
+        coarse = _coarse_of(values)
+    a, b, c = fmeta.view(), values.view(), coarse.view()
     for x in (a, b, c):
         x.setflags(write=False)
     return a, b, c
 
 
-def _fmeta(origin, h: float, radius: float, cap: float, shape=(2, 2, 2)) -> np.ndarray:
+def _fmeta(origin, h: float, radius: float, cap: float) -> np.ndarray:
     fm = np.zeros(FM_SIZE)
-    fm[FM_LAST:FM_LAST + 3] = np.asarray(shape, dtype=np.float64) - 1.0
     fm[FM_ORIGIN:FM_ORIGIN + 3] = origin
     fm[FM_RES] = h
     fm[FM_INV] = 1.0 / h
@@ -709,12 +636,12 @@ def _fmeta(origin, h: float, radius: float, cap: float, shape=(2, 2, 2)) -> np.n
 
 
 def empty_field(vehicle_radius: float = 0.0, cap: float = 2.0, resolution: float = 0.1):
-    """The packed field of a scene without obstacles: a (2, 2, 2) grid of cap at origin 0 (one
-    brick), so every query returns cap (minus r); the same array types as `DistanceField.packed`."""
+    """The packed field of a scene without obstacles: a (2, 2, 2) grid of cap at origin 0,
+    so every query returns cap (minus r); the same array types as `DistanceField.packed`."""
     r = finite("vehicle_radius", vehicle_radius, lo=0.0, unit="[m]")
     cap = finite("cap", cap, lo=0.0, strict=True, unit="[m]")
     h = finite("resolution", resolution, lo=0.0, strict=True, unit="[m]")
-    return _packed_field(_fmeta(np.zeros(3), h, r, cap), np.full(EDGE3, cap, dtype=np.float32),
+    return _packed_field(_fmeta(np.zeros(3), h, r, cap), np.full((2, 2, 2), cap, dtype=np.float32),
                          np.full((1, 1, 1), cap, dtype=np.float32))
 
 
@@ -731,33 +658,32 @@ def _boundary_cells(occ: np.ndarray) -> np.ndarray:
 class DistanceField:
     """The signed-distance field of a scene's static obstacles (layout and guarantees: module doc).
 
-    Attributes (read-only): `packed` F = (fmeta, bricks, coarse) for the kernels, `resolution` h [m],
+    Attributes (read-only): `packed` F = (fmeta, values, coarse) for the kernels, `resolution` h [m],
     `shape` (nx, ny, nz), `origin` (sample 0) [m], `radius` r [m], `cap` [m], `error` err [m],
     `build_seconds` (wall time of the construction), `revision` (number of updates applied),
     `outside_cubes` (cubes added outside the region the guarantee covers, see `add_points`).
-    `values()` gives the samples as a dense (nx, ny, nz) array (for tests and plots).
     """
 
-    __slots__ = ("_fmeta", "_bricks", "_coarse", "_packed", "_build_seconds", "_lock", "_executor", "_marks", "_revision",
+    __slots__ = ("_fmeta", "_values", "_coarse", "_packed", "_build_seconds", "_lock", "_executor", "_marks", "_revision",
                  "_outside")
 
     def __init__(self, fmeta: np.ndarray, values: np.ndarray, build_seconds: float = 0.0, *,
                  copy: bool = True) -> None:
-        """Wraps fmeta (FM_SIZE,) and the dense samples (nx, ny, nz) (prefer `from_scene`): the
-        samples are packed into bricks (a new array); fmeta is copied unless copy=False, and its
-        FM_LAST slots are set from the samples' shape."""
+        """Wraps a packed field's two arrays (copied unless copy=False; prefer `from_scene`)."""
         fm = np.ascontiguousarray(fmeta, dtype=np.float64)
-        vals = np.asarray(values, dtype=np.float32)
-        if copy or not fm.flags.writeable:
-            fm = fm.copy()
+        vals = np.ascontiguousarray(values, dtype=np.float32)
+        if copy:
+            fm, vals = fm.copy(), vals.copy()
         if fm.shape != (FM_SIZE,) or vals.ndim != 3 or min(vals.shape) < 2:
             raise ValueError(f"fmeta, values: shapes {fm.shape}, {vals.shape}: must be ({FM_SIZE},) and "
                              "(nx, ny, nz) with every n >= 2")
-        fm[FM_LAST:FM_LAST + 3] = np.array(vals.shape, dtype=np.float64) - 1.0
+        if not fm.flags.writeable or not vals.flags.writeable:
+            fm, vals = fm.copy(), vals.copy()
         self._outside = 0
         self._fmeta = fm
-        self._bricks, self._coarse = _bricks_of(vals, float(fm[FM_CAP]))
-        self._packed = _packed_field(fm, self._bricks, self._coarse)
+        self._values = vals
+        self._coarse = _coarse_of(vals)
+        self._packed = _packed_field(fm, vals, self._coarse)
         self._build_seconds = float(build_seconds)
         self._lock = threading.Lock()
         self._executor: ThreadPoolExecutor | None = None
@@ -800,8 +726,8 @@ class DistanceField:
         t0 = time.perf_counter()
         r = float(scene.vehicle_radius)
         if scene.is_empty and extra is None:
-            vals = np.full((2, 2, 2), cap, dtype=np.float32)  # as empty_field
-            return cls(_fmeta(np.zeros(3), h, r, cap), vals, time.perf_counter() - t0, copy=False)
+            fm, vals, _ = empty_field(r, cap, h)
+            return cls(fm, vals, time.perf_counter() - t0)  # copies the read-only views
         corners = [] if scene.is_empty else [scene.bounds()]
         if extra is not None:
             corners.append(extra)
@@ -824,21 +750,14 @@ class DistanceField:
         meta, sph, cyl, box, occ, _dist = S
         cells = _boundary_cells(occ.astype(bool)) if occ.shape[0] > 0 else np.zeros((0, 3), np.int64)
         _build(vals, float(lo[0]), float(lo[1]), float(lo[2]), h, cap, sph, cyl, box, meta, occ, cells)
-        return cls(_fmeta(lo, h, r, cap, vals.shape), vals, time.perf_counter() - t0, copy=False)
+        return cls(_fmeta(lo, h, r, cap), vals, time.perf_counter() - t0, copy=False)
 
     # -- attributes -------------------------------------------------------------------
     @property
-    def packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """F = (fmeta, bricks, coarse): read-only views for the kernels (the bricks and coarse
-        change in place under `add_points`)."""
+    def packed(self) -> tuple[np.ndarray, np.ndarray]:
+        """F = (fmeta, values, coarse): read-only views for the kernels (the values change in place
+        under `add_points`)."""
         return self._packed
-
-    def values(self) -> np.ndarray:
-        """The samples as a new dense float32 array (nx, ny, nz): values[i, j, k] = G(origin +
-        h·(i, j, k)) (for tests and plots; the kernels read the bricks)."""
-        out = np.empty(self.shape, dtype=np.float32)
-        _unpack(self._bricks, np.array(self._coarse.shape, dtype=np.int64), out)
-        return out
 
     @property
     def resolution(self) -> float:
@@ -846,7 +765,7 @@ class DistanceField:
 
     @property
     def shape(self) -> tuple[int, int, int]:
-        return tuple(int(v) + 1 for v in self._fmeta[FM_LAST:FM_LAST + 3])  # type: ignore[return-value]
+        return tuple(int(v) for v in self._values.shape)  # type: ignore[return-value]
 
     @property
     def origin(self) -> np.ndarray:
@@ -953,10 +872,8 @@ class DistanceField:
             inner_lo, inner_hi = self.origin + self.cap, self.upper - self.cap
             self._outside += int(np.count_nonzero(((lower < inner_lo) | (lower + c > inner_hi)).any(axis=1)))
             o = self.origin
-            nb = np.array(self._coarse.shape, dtype=np.int64)
-            nx, ny, nz = self.shape
             # (a cube out of reach of the box costs the kernel a few comparisons)
-            _add_cubes(self._bricks, nb, nx, ny, nz, float(o[0]), float(o[1]), float(o[2]), self.resolution, self.cap,
+            _add_cubes(self._values, float(o[0]), float(o[1]), float(o[2]), self.resolution, self.cap,
                        float(anchor[0]), float(anchor[1]), float(anchor[2]), c, cubes)
             # then the block minima over the samples that may have changed (the fine values
             # first: a query in between sees the old blocks, i.e. the field before the update)
@@ -965,7 +882,7 @@ class DistanceField:
             i1 = np.clip(np.ceil((lower.max(axis=0) + c + self.cap - o) / h).astype(np.int64) + 1, 0, n - 1)
             b0 = np.minimum(i0 // COARSE, np.array(self._coarse.shape) - 1)
             b1 = np.minimum(i1 // COARSE, np.array(self._coarse.shape) - 1)
-            _coarse_min(self._bricks, self._coarse, int(b0[0]), int(b1[0]), int(b0[1]), int(b1[1]), int(b0[2]),
+            _coarse_min(self._values, self._coarse, int(b0[0]), int(b1[0]), int(b0[1]), int(b1[1]), int(b0[2]),
                         int(b1[2]))
             marks.update(new)
             self._revision += 1
