@@ -176,6 +176,25 @@ _jit = njit(cache=True, inline="always")
 
 # ---------------------------------------------------------------- queries (device-safe)
 @_jit
+def _trilinear(v, a, b, c, fx, fy, fz):
+    """The interpolant in cell (a, b, c) (0 ≤ a ≤ nx − 2 …) at fractions (fx, fy, fz) ∈ [0, 1]³.
+    Unsigned indices: no negative-index wrap-around code on the loads."""
+    i = np.uint64(a)
+    j = np.uint64(b)
+    k = np.uint64(c)
+    i1 = i + np.uint64(1)
+    j1 = j + np.uint64(1)
+    k1 = k + np.uint64(1)
+    c00 = v[i, j, k] + fz * (v[i, j, k1] - v[i, j, k])
+    c01 = v[i, j1, k] + fz * (v[i, j1, k1] - v[i, j1, k])
+    c10 = v[i1, j, k] + fz * (v[i1, j, k1] - v[i1, j, k])
+    c11 = v[i1, j1, k] + fz * (v[i1, j1, k1] - v[i1, j1, k])
+    c0 = c00 + fy * (c01 - c00)
+    c1 = c10 + fy * (c11 - c10)
+    return c0 + fx * (c1 - c0)
+
+
+@_jit
 def field_sd(F, x, y, z):
     """Trilinear interpolation of the stored signed distance G at p [m] (r not subtracted):
     within fmeta[FM_ERR] of G; cap outside the box; −cap for a non-finite p (collision)."""
@@ -201,20 +220,7 @@ def field_sd(F, x, y, z):
     fx = u - a
     fy = w - b
     fz = t - c
-    # unsigned indices: no negative-index wrap-around code on the loads (0 ≤ a ≤ nx − 2 here)
-    i = np.uint64(a)
-    j = np.uint64(b)
-    k = np.uint64(c)
-    i1 = i + np.uint64(1)
-    j1 = j + np.uint64(1)
-    k1 = k + np.uint64(1)
-    c00 = v[i, j, k] + fz * (v[i, j, k1] - v[i, j, k])
-    c01 = v[i, j1, k] + fz * (v[i, j1, k1] - v[i, j1, k])
-    c10 = v[i1, j, k] + fz * (v[i1, j, k1] - v[i1, j, k])
-    c11 = v[i1, j1, k] + fz * (v[i1, j1, k1] - v[i1, j1, k])
-    c0 = c00 + fy * (c01 - c00)
-    c1 = c10 + fy * (c11 - c10)
-    return c0 + fx * (c1 - c0)
+    return _trilinear(v, a, b, c, fx, fy, fz)
 
 
 @_jit
@@ -239,19 +245,7 @@ def field_sd_clamped(F, x, y, z):
     fx = u - a
     fy = w - b
     fz = t - c
-    i = np.uint64(a)
-    j = np.uint64(b)
-    k = np.uint64(c)
-    i1 = i + np.uint64(1)
-    j1 = j + np.uint64(1)
-    k1 = k + np.uint64(1)
-    c00 = v[i, j, k] + fz * (v[i, j, k1] - v[i, j, k])
-    c01 = v[i, j1, k] + fz * (v[i, j1, k1] - v[i, j1, k])
-    c10 = v[i1, j, k] + fz * (v[i1, j, k1] - v[i1, j, k])
-    c11 = v[i1, j1, k] + fz * (v[i1, j1, k1] - v[i1, j1, k])
-    c0 = c00 + fy * (c01 - c00)
-    c1 = c10 + fy * (c11 - c10)
-    return c0 + fx * (c1 - c0)
+    return _trilinear(v, a, b, c, fx, fy, fz)
 
 
 @_jit
