@@ -4,7 +4,8 @@
                                            [--out FILE.json]
 
 Rows: the obstacle configuration (`experiments.obstacles.obstacle_config`); without guide
-samples; without the global guide; without the graded clearance cost; with adaptive λ
+samples; without the global guide; the tracking cost on every detour of the global guide
+(track_deviation = 0, not only the dead ends'); without the graded clearance cost; with adaptive λ
 switched (on if the configuration has it off, and the reverse); the paper's form (eq. 22
 alone: no guides, no global guide, no graded cost, fixed λ). Per scene: collisions, error
 away from obstacles [m], longest stretch > 1 m behind [s] and iteration p99 [ms], seed 0.
@@ -26,6 +27,7 @@ def variants(cfg):
         ("obstacle configuration", {}),
         ("no guide samples", {"guides": ()}),
         ("no global guide", {"global_guide": False}),
+        ("tracks every detour", {"track_deviation": 0.0}),
         ("no graded cost", {"c_clear": 0.0}),
         (f"adaptive λ {'on' if flip else 'off'}", {"adaptive_lambda": flip}),
         ("eq. 22 alone", {"guides": (), "global_guide": False, "c_clear": 0.0, "adaptive_lambda": False}),
@@ -39,7 +41,7 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     base = ob.obstacle_config()
-    print(f"obstacle ablation, {args.loops:g} loops per scene (pillar: 2), seed 0, {cpu_name()}")
+    print(f"obstacle ablation, {args.loops:g} loops per scene, seed 0, {cpu_name()}")
     print("per scene: collisions / error away [m] / longest lag > 1 m [s] / iteration p99 [ms]")
     print(f"{'variant':24s} " + " ".join(f"{s:>34s}" for s in args.scenes), flush=True)
     rows = []
@@ -47,7 +49,7 @@ def main() -> None:
         cfg = base.replace(**change)
         cells, runs = [], {}
         for name in args.scenes:
-            loops = 2 if name == "pillar" else args.loops
+            loops = args.loops
             run, _, _ = ob.run_scene(name, loops, config=cfg)
             runs[name] = run.as_dict()
             cells.append(f"{run.collisions:3d} / {run.error_away_m:5.3f} / {run.longest_lag_s:4.2f} / "

@@ -87,8 +87,8 @@ def _case(scene_name, K, N, pos, vel, seed):
 CASES = {
     "case_free": (None, 32, 5, (0.0, 0.0, 2.0), (3.0, 1.0, 0.0)),
     "case_pillar": ("pillar", 32, 5, (-1.6, 1.13, 3.0), (6.0, 0.0, 0.0)),  # cylinder
-    "case_walls": ("line_walls", 16, 4, (-2.3, 2.0, 6.41), (6.0, 0.0, 0.0)),  # boxes: skims a wall's top
-    "case_voxels": ("voxel_demo", 16, 4, (4.5, 0.0, 4.21), (6.0, 0.0, 0.0)),  # occupancy grid: over the block
+    "case_walls": ("line_walls", 16, 4, (-2.3, 2.0, 6.38), (6.0, 0.0, 0.0)),  # boxes: skims a wall's top
+    "case_voxels": ("voxel_demo", 16, 4, (4.5, 0.0, 4.18), (6.0, 0.0, 0.0)),  # occupancy grid: over the block
 }
 CTRL = dict(scene="pillar", trajectory="pillar_line", t0=2.35, y=1.15, steps=3, K=32, N=5, guide_rollouts=4)
 

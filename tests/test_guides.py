@@ -123,3 +123,38 @@ def test_adaptive_temperature_stops_at_its_bounds():
     w = np.empty(100)
     lam, ess = adapt_temperature(costs, np.zeros(100), 1.0, 90.0, 0.5, 2.0, w)
     assert lam == 2.0 and ess < 2.0  # the target needs a λ far above the bound: held at it
+
+
+@pytest.mark.parametrize("dmin", [0.0, 1.5, 1e3])
+def test_the_tracking_cost_follows_only_the_detours_far_off_the_reference(dmin):
+    """track_deviation: inside a global-guide detour that leaves the reference by more than
+    dmin (the largest distance, sampled densely here, independently of the controller's 64
+    samples) the tracked reference is the detour; inside any other, the reference itself."""
+    from quadmppi.experiments.obstacles import obstacle_config
+
+    scene = qm.scenes.get("slanted_circle_pillars")
+    base = qm.trajectories.get(scene.trajectory)
+    ctrl = qm.MPPIController(VEH, obstacle_config().replace(K=256, track_deviation=dmin), scene=scene)
+    try:
+        ctrl.prepare(base, 0.0)
+        svc = ctrl.guide_service
+        for t in np.arange(0.0, 1.2 * base.period, 0.25):
+            repaired = svc.advance(float(t))
+        tracked = ctrl._dead_ends(base, repaired)
+        assert len(repaired.detours) >= 2
+        kinds = set()
+        for d, _, _ in repaired.detours:
+            tt = np.linspace(d.ts, d.te, 2001)
+            off = np.linalg.norm(d.curve(tt) - base.sample(tt).p, axis=1).max()
+            inner = tt[200:-200]  # away from the joins, where detour and reference agree anyway
+            got = tracked.sample(inner).p
+            if off > dmin + 0.01:
+                np.testing.assert_allclose(got, repaired.sample(inner).p, atol=1e-9)
+                kinds.add("kept")
+            elif off < dmin - 0.01:
+                np.testing.assert_allclose(got, base.sample(inner).p, atol=1e-9)
+                kinds.add("dropped")
+        # slanted_circle_pillars has one detour round its dead end (≈ 1.8 m off) and one ≈ 1 m off
+        assert kinds == ({"kept"} if dmin == 0.0 else {"kept", "dropped"} if dmin == 1.5 else {"dropped"})
+    finally:
+        ctrl.close()

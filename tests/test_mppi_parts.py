@@ -138,7 +138,7 @@ def test_fast_math_kernel_matches_the_exact_kernel():
     hi = np.array([veh.thrust_max, 10, 10, 2.0])
     # two components (a guide block around a shifted sequence), a post at the path's side that
     # some rollouts hit and the rest pass within the graded cost's margin: every term
-    wall = qm.Scene(boxes=(qm.world.Box(centre=(6.0, 0.38, 3.0), half_extents=(0.05, 0.2, 5.0)),))
+    wall = qm.Scene(boxes=(qm.world.Box(centre=(6.0, 0.35, 3.0), half_extents=(0.05, 0.2, 5.0)),))
     S, F, Q = wall.packed(), DistanceField.from_scene(wall).packed, empty_chords()
     means = np.stack([nominal, nominal + np.array([0.5, 0.1, -0.1, 0.0])])
     bounds = np.array([0, 96, cfg.K])

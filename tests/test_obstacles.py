@@ -1,11 +1,13 @@
 """Obstacles in the MPPI cost (eq. 22) and in the simulator."""
 import json
+import math
 
 import numpy as np
 import pytest
 
 import quadmppi as qm
 from quadmppi.cli import main
+from quadmppi.mppi.controller import MPPIController
 from quadmppi.mppi.cost import pack_cost
 from quadmppi.mppi.kernels import rollout_costs
 from quadmppi.mppi.noise import NORMALS, iteration_key
@@ -70,18 +72,70 @@ def test_mppi_passes_the_pillar_without_collision(pillar_run):
     # the guide rollouts and the global guide's repaired reference are in the picture's data
     assert [n for n, _ in guides] == ['se3', 'global', 'brake'] and guide_path.shape[1] == 3
     assert paths.shape[1:] == (qm.experiments.obstacles.obstacle_config().N + 1, 3)
-    assert (costs >= 1e6).any() and (costs < 1e6).any()
+    assert (costs < 1e6).any()
+    _assert_flags_sound_and_tight(scene, paths, costs)
+
+
+def _assert_flags_sound_and_tight(scene, paths, costs):
+    """The field's verdicts on rollouts (paths (K, N+1, 3), costs (K,)) of the obstacle
+    configuration against the exact primitives."""
     cfg = qm.experiments.obstacles.obstacle_config()
     seen = scene.replace(vehicle_radius=scene.vehicle_radius + cfg.obstacle_margin)  # what the rollouts check against
     field = DistanceField.from_scene(seen, resolution=cfg.field_resolution)
     a, b = paths[:, :-1].reshape(-1, 3), paths[:, 1:].reshape(-1, 3)
+    flagged = costs >= cfg.c_obs
+    # Sound: a rollout whose motion (straight between its steps) touches the obstacle with the
+    # real vehicle radius is flagged, whatever its speed …
+    real = scene.segment_collides(a, b).reshape(len(costs), -1).any(axis=1)
+    assert not np.any(real & ~flagged)
+    # … and tight: a flagged rollout comes within 2·err (each point's verdict err, and the
+    # nearest sample's offset) of the grown ball somewhere along its motion (dense exact check).
+    s = np.linspace(0.0, 1.0, 101)[:, None, None]
+    dense = (a[None] + s * (b - a)[None]).reshape(-1, 3)
+    least = seen.clearance(dense).reshape(len(s), len(costs), -1).min(axis=(0, 2))
+    assert np.all(least[flagged] <= 2.0 * field.error + 0.01)
+    # a motion the exact primitives find colliding with the grown ball is never cleared by the
+    # sphere tracer (the host query) by more than the field's error
     found = np.empty(len(a))
     field_segment_batch(field.packed, a, b, 0.0, found)
-    hits = ~(found > 0.0)
-    assert hits.reshape(len(costs), -1).any(axis=1).tolist() == (costs >= cfg.c_obs).tolist()
-    # a motion the exact primitives find colliding is never cleared by more than the field's error
-    exact = seen.segment_collides(a, b)
-    assert not np.any(exact & (found > field.error))
+    assert not np.any(seen.segment_collides(a, b) & (found > field.error))
+    return flagged
+
+
+@pytest.mark.parametrize("name", ["pillar", "line_walls", "voxel_demo"])
+def test_field_verdicts_are_sound_and_tight_at_speed(name):
+    """Rollouts at 12 m/s (1.2 m per step) grazing an obstacle of each kind (cylinder, walls,
+    voxels), some through it, some past it, through the controller's own packed scene, field
+    and point spacing: every real collision flagged, no flag farther than 2·err from the grown
+    obstacle."""
+    from quadmppi.mppi.inspect import rollout_paths
+
+    scene = qm.scenes.get(name)
+    cfg = qm.experiments.obstacles.obstacle_config().replace(K=1024, guides=(), global_guide=False,
+                                                            sigma=(4.0, 3.0, 3.0, 1.0))  # a wide fan of motions
+    ctrl = MPPIController(VEH, cfg, scene=scene)
+    # (obstacle point grazed, run-up along x [m]): the rollouts fly at 12 m/s in the run-up's direction
+    target, run_up = {"pillar": ((0.0, 1.0, 3.0), 6.0), "line_walls": ((-1.5, -0.45, 3.8), -3.0),  # window's edge
+                      "voxel_demo": ((5.6, 0.85, 3.0), 6.0)}[name]
+    K, N, dt = cfg.K, cfg.N, cfg.dt
+    x0 = np.zeros(13)
+    x0[0:3] = np.asarray(target) - (run_up, 0.0, 0.0)
+    x0[3], x0[7] = 1.0, math.copysign(12.0, run_up)
+    ref = np.tile(x0, (N + 1, 1))
+    ref[:, 0:3] += np.arange(N + 1)[:, None] * dt * x0[7:10]  # straight on at the drone's speed
+    nominal = np.tile(ctrl._hover, (N, 1))
+    noise, costs, maha = np.zeros((K, N, 4)), np.zeros(K), np.zeros((K, 1))
+    free = np.zeros(K)
+    for S, F, Q, out in ((ctrl._S, ctrl._F, ctrl._Q, costs), (empty_packed(0.4), empty_field(), empty_chords(), free)):
+        rollout_costs(ctrl._P, ctrl._C, S, F, Q, NORMALS, x0, nominal[None], np.array([0, K]), nominal, nominal[0],
+                      ref, ctrl._std, ctrl._lo, ctrl._hi, dt, iteration_key(1, 2), noise, out, maha)
+    paths = np.empty((K, N + 1, 3))
+    rollout_paths(ctrl._P, x0, nominal, noise, np.arange(K), dt, paths)
+    # the obstacle terms alone (same keys): c_obs per colliding step + the graded term (< c_clear per step)
+    obstacle = costs - free
+    assert obstacle.min() >= -1e-6 and N * cfg.c_clear < cfg.c_obs
+    flagged = _assert_flags_sound_and_tight(scene, paths, obstacle)
+    assert flagged.any() and not flagged.all()
 
 
 def test_a_controller_blind_to_obstacles_collides(pillar_run):
@@ -92,7 +146,8 @@ def test_a_controller_blind_to_obstacles_collides(pillar_run):
 
 def test_obstacles_command_json(tmp_path, capsys):
     js = tmp_path / "obs.json"
-    assert main(["obstacles", "--scene", "pillar", "--json", str(js), "--out", str(tmp_path), "--no-progress"]) == 0
+    assert main(["obstacles", "--scene", "pillar", "--loops", "2", "--json", str(js), "--out", str(tmp_path),
+                 "--no-progress"]) == 0
     (run,) = json.loads(js.read_text())["runs"]
     assert run["scene"] == "pillar" and run["trajectory"] == "pillar_line" and run["collisions"] == 0
     assert run["min_clearance_m"] > 0 and run["error_mean_m"] > 0

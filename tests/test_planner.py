@@ -298,6 +298,29 @@ def test_service_with_wait_is_deterministic_whatever_the_thread_timing(monkeypat
         assert np.array_equal(x, y)
 
 
+@pytest.mark.parametrize("name, t0", [("slanted_circle_pillars", 0.0), ("line_walls", 2.5), ("pillar", 0.0)])
+def test_planning_a_period_ahead_gives_the_same_reference_and_leaves_nothing_to_plan(name, t0):
+    """start(plan_ahead=period), as MPPIController.prepare calls it before a flight: every plan
+    made in the calling thread, none while flying, and the reference flown the same at every
+    time as with the plans made by the worker as the windows come due."""
+    scene = load_scene(name)
+    base = trajectories.get(scene.trajectory)
+    times = np.arange(t0, t0 + 2.2 * base.period, 0.01)
+    want = GuideService(GlobalGuide(scene), base)
+    wanted = [want.advance(float(t)).flat(np.array([t + 0.5, t + 1.5])) for t in times]
+    want.stop()
+    ahead = GuideService(GlobalGuide(scene), base)
+    ahead.start(t0, plan_ahead=base.period)
+    ahead.stop()  # no worker: anything left to plan would be planned in advance()
+    k = ahead.planned
+    assert k >= 1 and (ahead.periodic or ahead.planned == want.planned)
+    for t, w in zip(times, wanted):
+        got = ahead.advance(float(t)).flat(np.array([t + 0.5, t + 1.5]))
+        for x, y in zip(got, w):
+            assert np.array_equal(x, y)
+    assert ahead.planned == k and ahead.misses == 0  # nothing planned during the flight
+
+
 def test_service_without_wait_counts_a_miss_instead_of_blocking(monkeypatch):
     scene = load_scene("pillar")
     base = trajectories.get(scene.trajectory)

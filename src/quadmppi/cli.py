@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     o = sub.add_parser("obstacles", help="Sec. IV-D and beyond: MPPI through every built-in obstacle scene")
-    o.add_argument("--loops", type=_positive_int, default=30, help="loops per scene (default 30; the pillar: 2)")
+    o.add_argument("--loops", type=_positive_int, default=30, help="loops per scene (default 30)")
     o.add_argument("--scene", nargs="+", default=None, help="built-in names or TOML files (default every built-in scene)")
     o.add_argument("--seed", type=_nonneg_int, default=0)
     o.add_argument("--out", type=Path, default=None, help="directory for the pictures")
@@ -121,8 +121,7 @@ def cmd_obstacles(args) -> int:
     runs = []
     cfg = ob.obstacle_config()
     for sc in scenes:
-        loops = 2 if sc.name == "pillar" else args.loops
-        run, log, snap = ob.run_scene(sc, loops, seed=args.seed, progress=False if args.no_progress else sc.name)
+        run, log, snap = ob.run_scene(sc, args.loops, seed=args.seed, progress=False if args.no_progress else sc.name)
         runs.append(run)
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)

@@ -4,6 +4,8 @@ obstacles, a forest), flown by MPPI with eq. 22, the graded clearance cost, guid
 the global guide."""
 from __future__ import annotations
 
+import dataclasses
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,9 +79,13 @@ class _Snapshot:
         self.ctrl, self.scene, self.distance, self.count = ctrl, scene, distance, count
         self.name = ctrl.name
         self.taken = None  # (t, paths, costs, guide rollouts, repaired reference over the horizon)
+        self.step_times: list[float] = []  # [s] of the wrapped controller's step, each iteration
 
     def reset(self, state, t=0.0):
         self.ctrl.reset(state, t)
+
+    def prepare(self, trajectory, t=0.0):
+        self.ctrl.prepare(trajectory, t)
 
     @property
     def disturbance(self):
@@ -99,7 +105,9 @@ class _Snapshot:
         return self.ctrl.last_lambda
 
     def step(self, t, state, trajectory):
+        t0 = time.perf_counter()
         cmd = self.ctrl.step(t, state, trajectory)
+        self.step_times.append(time.perf_counter() - t0)  # the controller's own time, not the picture's
         if self.taken is None and float(self.scene.clearance(state[None, :3], t=t)[0]) < self.distance:
             from ..mppi.inspect import last_rollouts
 
@@ -157,6 +165,8 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
         detours = 0 if svc is None else sum(len(r.detours) for r in svc.repairs)
     finally:
         ctrl.close()
+    # the iteration times are the controller's: without the snapshot's clearance test and picture
+    log = dataclasses.replace(log, compute_time=np.asarray(snap.step_times[: len(log.t)]))
     m = log.metrics()
     away = away_mask(scene, log)
     err = log.position_error

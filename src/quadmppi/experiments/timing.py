@@ -72,6 +72,8 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarra
     s0 = traj.sample(np.array([0.0]), mass=mass)
     plant.reset(s0.state[0], float(s0.thrust[0]))
     ctrl.reset(s0.state[0], 0.0)
+    if hasattr(ctrl, "prepare"):  # the global guide plans before the flight, as `sim.fly` has it
+        ctrl.prepare(traj, 0.0)
     times = np.empty(iterations)
     for i in range(warmup + iterations):
         t0 = time.perf_counter()

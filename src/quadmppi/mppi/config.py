@@ -67,6 +67,7 @@ class MPPIConfig:
     global_guide: bool = True  # repair the reference where it runs into obstacles (planning.GlobalGuide)
     guide_clearance: float = 0.15  # m, clearance of the repaired reference beyond obstacle_margin
     track_guide: bool = True  # the rollouts' cost tracks the repaired reference (False: only the "global" guide follows it)
+    track_deviation: float = 1.5  # m, ... but only the detours that leave the reference by more than this (dead ends)
     planner: GuideParams = field(default_factory=_planner)  # the global guide's settings (its clearance is set from the two above)
     # Temperature
     adaptive_lambda: bool = False  # adapt λ every iteration to hold the ESS near ess_target·K
@@ -103,7 +104,7 @@ class MPPIConfig:
         object.__setattr__(self, "sigma", _vec("sigma", self.sigma, 4))
         object.__setattr__(self, "R", _vec("R", self.R, 4))
         object.__setattr__(self, "R_delta", _vec("R_delta", self.R_delta, 4))
-        for name in ("c_clear", "clearance_margin", "guide_clearance"):
+        for name in ("c_clear", "clearance_margin", "guide_clearance", "track_deviation"):
             object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0))
         object.__setattr__(self, "field_resolution", finite("field_resolution", self.field_resolution, lo=0.01,
                                                             hi=1.0, unit="m"))

@@ -13,13 +13,13 @@ from ..command import Command, validated
 from ..model.dynamics import P_ETA, feasible_input
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
-from .cost import pack_cost
+from .cost import C_SPACING, pack_cost
 from .guides import GUIDE_GLOBAL, guide_sequences, mixture_shift, policy_codes
 from .kernels import adapt_temperature, rollout_costs, softmin_weights, weighted_sum
 from .noise import NORMALS, iteration_key
 from .observer import CommandHistory, DisturbanceEstimate, DisturbanceObserver, predict_forward
 from ..world.collision import empty_packed
-from ..world.field import DistanceField, empty_field
+from ..world.field import DistanceField, empty_field, sample_spacing
 from ..world.moving import QCOLS, empty_moving, moving_chords
 
 
@@ -72,8 +72,8 @@ class MPPIController:
         self.field = None  # the distance field of the static obstacles the rollouts query (world/field.py)
         if inflated is not None and c.collision_check == "field" and not inflated.static().is_empty:
             self.field = DistanceField.from_scene(inflated.static(), resolution=c.field_resolution)
-        if self.field is not None and c.obstacle_margin < self.field.error:
-            raise ValueError(f"obstacle_margin = {c.obstacle_margin} m: must be >= the distance field's interpolation "
+        if self.field is not None and c.obstacle_margin <= self.field.error:
+            raise ValueError(f"obstacle_margin = {c.obstacle_margin} m: must be > the distance field's interpolation "
                              f"error {self.field.error:.3f} m (field_resolution = {c.field_resolution} m), so that a "
                              "motion the field passes stays clear of the real obstacles; lower field_resolution or use "
                              "collision_check='exact'")
@@ -88,6 +88,8 @@ class MPPIController:
             self._guide = GlobalGuide(scene.static(), dataclasses.replace(
                 c.planner, clearance=c.obstacle_margin + c.guide_clearance))
         self._service = None  # (trajectory, GuideService) once a trajectory is flown
+        self._dead_end_cache = None  # (repaired reference, what the tracking cost follows): `_dead_ends`
+        self._deviation: dict = {}  # id(detour) -> (detour, its largest distance from the reference [m])
         # Guides join the sample set in obstacle flight only: in free space the nominal's own
         # neighbourhood holds the optimum and a guide block would only take sample share and time.
         flies_scene = scene is not None and not scene.is_empty
@@ -104,6 +106,8 @@ class MPPIController:
         v = self.vehicle
         self._P = v.as_array()
         self._C = pack_cost(c)
+        if self.field is not None:  # point tests along a step close enough to keep the real vehicle clear
+            self._C[C_SPACING] = sample_spacing(self._F, scene.vehicle_radius)
         self._std = np.sqrt(np.asarray(c.sigma, dtype=np.float64))
         self._lo = np.array([v.thrust_min, -v.omega_xy_max, -v.omega_xy_max, -v.omega_z_max])
         self._hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
@@ -157,7 +161,7 @@ class MPPIController:
         x, t_plan = self._start_state(float(t), x)
         times = t_plan + self._offsets
         repaired = self._tracked(trajectory, float(t))
-        tracked = repaired if c.track_guide else trajectory
+        tracked = self._dead_ends(trajectory, repaired) if c.track_guide else trajectory
         ref = tracked.sample(times, mass=self.vehicle.mass)
         ref_u = np.column_stack([ref.thrust / self._P[P_ETA], ref.body_rates])[: c.N]
         nominal = self._resample(self.state, t_plan, ref_u)
@@ -207,6 +211,21 @@ class MPPIController:
         self.state = MPPIState(nominal, t_plan, nominal[0].copy(), self.state.iteration + 1)
         return cmd
 
+    def prepare(self, trajectory, t: float = 0.0) -> None:
+        """Before a flight along `trajectory` from time t [s]: let the global guide plan the
+        detours of one period (the whole reference if it is not periodic) now, in this thread,
+        rather than in the background during the first loop's control periods, where its
+        thread competes with the rollouts for the cores. Optional (`step` starts the planner
+        itself); `sim.fly` calls it, as a flight program would before takeoff. The reference
+        flown is the same either way: plans are adopted at their usual times."""
+        if self._guide is None or isinstance(trajectory, _Hover):
+            return
+        from ..planning import GuideService
+
+        self.close()
+        self._service = (trajectory, GuideService(self._guide, trajectory))
+        self._service[1].start(float(t), plan_ahead=float(trajectory.period))
+
     @property
     def disturbance(self) -> DisturbanceEstimate | None:
         """The observer's present estimate (None with `disturbance_observer=False`)."""
@@ -240,6 +259,32 @@ class MPPIController:
             self._service = (trajectory, GuideService(self._guide, trajectory))
             self._service[1].start(t)
         return self._service[1].advance(t)
+
+    def _dead_ends(self, trajectory, repaired):
+        """What the tracking cost follows: `repaired` with only its detours that leave the
+        reference by more than `track_deviation` (m, the largest distance between the two over
+        the detour), the base elsewhere. A detour that far off is a way round a dead end, which
+        the rollouts around the nominal do not find (the drone stalls); a smaller one is a dodge
+        they find themselves, closer to the reference than the planner's smooth detour, so it is
+        left to them (the "global" guide samples still fly it). 0: every detour."""
+        dmin = self.config.track_deviation
+        if repaired is trajectory or dmin <= 0.0 or not getattr(repaired, "detours", ()):
+            return repaired
+        if self._dead_end_cache is not None and self._dead_end_cache[0] is repaired:
+            return self._dead_end_cache[1]
+        from ..planning import RepairedTrajectory
+
+        def far(d) -> bool:
+            if id(d) not in self._deviation:  # (the detour is kept with it: its id stays its own)
+                tt = np.linspace(d.ts, d.te, 64)  # phase times; the base is sampled at the same
+                off = np.linalg.norm(d.curve(tt) - repaired.base.sample(tt, mass=self.vehicle.mass).p, axis=1)
+                self._deviation[id(d)] = (d, float(off.max()))
+            return self._deviation[id(d)][1] > dmin
+
+        repairs = [dataclasses.replace(r, detours=tuple(d for d in r.detours if far(d))) for r in repaired.repairs]
+        out = RepairedTrajectory(repaired.base, repairs)
+        self._dead_end_cache = (repaired, out)
+        return out
 
     @property
     def _lead(self) -> float:

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from ..world.collision import META_RADIUS, clearance, obstacle_count, segment_in_collision
-from ..world.field import FM_ERR, FM_RADIUS, field_clearance, field_sd_clamped, field_segment_bound
+from ..world.field import FM_ERR, FM_RADIUS, field_sd_clamped, field_sd_nearest, field_segment_sampled, sample_spacing
 from ..world.moving import chord_clearance, chord_hit
 
 C_P, C_V, C_Q, C_W = 0, 1, 2, 3
@@ -23,7 +23,8 @@ C_OBS = 13
 C_CLEAR = 14  # weight of the graded clearance term
 C_MARGIN = 15  # margin of the graded clearance term [m]
 C_EXACT = 16  # 1: exact primitives for the rollouts' obstacle checks, 0: the distance field
-C_SIZE = 17
+C_SPACING = 17  # spacing of the point tests along a step the field's end balls leave uncovered [m]; 0: field default
+C_SIZE = 18
 
 _jit = njit(cache=True, inline="always")
 
@@ -92,14 +93,71 @@ def has_obstacles(S, Q):
 def end_clearance(C, S, F, x, y, z):
     """The distance field's clearance at a rollout position, which `obstacle_cost` takes for
     the end of each step (and carries to the next as its start); +inf when the exact
-    primitives are used or there is no static obstacle. Branch-free, so that the CPU kernel's
-    loop over a block of rollouts can compute it for all of them at once."""
+    primitives are used or there is no static obstacle.
+
+    One read of the nearest sample (`field_sd_nearest`, within err of the truth like the
+    interpolant); where that is below the graded cost's margin m + 2·err, the trilinear
+    interpolant instead, so that the graded term is the smooth function of the position that
+    the interpolant gives (beyond m + 2·err the nearest sample proves the true clearance ≥
+    m + err and the interpolant ≥ m: the graded term is 0 either way). Both values are within
+    err of the truth, so every collision verdict keeps its guarantee. The CPU kernel computes
+    the same in two loops over a block of lanes (a read for all, the refinement for the few
+    near an obstacle)."""
     if C[C_EXACT] != 0.0 or obstacle_count(S) == 0:
         return math.inf
-    return field_sd_clamped(F, x, y, z) - F[0][FM_RADIUS]
+    fm = F[0]
+    e = field_sd_nearest(F, x, y, z) - fm[FM_RADIUS]
+    if C[C_CLEAR] > 0.0 and C[C_MARGIN] > 0.0 and e < C[C_MARGIN] + 2.0 * fm[FM_ERR]:
+        e = field_sd_clamped(F, x, y, z) - fm[FM_RADIUS]
+    return e
 
 
-@njit(cache=True)  # not inlined: one compiled body for every kernel, and a far shorter compile
+@_jit
+def field_step_clearance(F, spacing, ax, ay, az, bx, by, bz, ca, cb):
+    """The least clearance the distance field F finds along the motion a → b of a rollout
+    step, given ca and cb, the field's clearances at a and b (`end_clearance`; the caller
+    carries each step's cb to the next as ca).
+
+    The balls of radius ca − err and cb − err about the ends are clear of obstacles ((*) of
+    `world.field`); when ca + cb − 2·err ≥ ‖b − a‖ they cover the motion and cb is the answer
+    (no further read). Otherwise the interior points `spacing` apart are read too
+    (`field_segment_sampled`: nearest samples, a fixed count) and the least value returned.
+    A result ≤ 0 is a collision ("touches an obstacle"); a result > 0 means that every point
+    tested is clear to within err and, with spacing = `field.sample_spacing(F, r_real)`,
+    that the chord keeps a ball of radius r_real clear. A motion that touches an obstacle
+    returns ≤ 0 however fast: a rollout cannot tunnel through a thin wall."""
+    err = F[0][FM_ERR]
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    L = math.sqrt(dx * dx + dy * dy + dz * dz)
+    c = cb
+    if not (ca + cb - 2.0 * err >= L):  # the end balls leave a gap (or L is not finite)
+        cm = field_segment_sampled(F, ax, ay, az, bx, by, bz, spacing)
+        c = cm if cm < c else c
+    return c
+
+
+# Not inlined (one compiled body, a short compile): the exact primitives (the fallback of
+# collision_check="exact"); the distance field's path and the moving obstacles' stay inline in
+# the lane loop, where a call that passes arrays costs ~150 ns in reference counting.
+@njit(cache=True)
+def exact_step(S, graded, ax, ay, az, bx, by, bz):
+    """(hit, c) of the motion a → b against the exact primitives of S: the segment test of
+    `collision.segment_in_collision`, and (when `graded`) the clearance at b."""
+    hit = segment_in_collision(S, ax, ay, az, bx, by, bz)
+    c = clearance(S, bx, by, bz) if graded else math.inf
+    return hit, c
+
+
+@_jit
+def moving_step(Q, j, r, graded, ax, ay, az, bx, by, bz):
+    """(hit, c) of the motion a → b of step j against the moving obstacles' chords Q
+    (`world.moving.moving_chords`): their predicted positions over [t + j dt, t + (j+1) dt]."""
+    hit = chord_hit(Q, j, r, ax, ay, az, bx, by, bz)
+    c = chord_clearance(Q, j, r, bx, by, bz) if graded else math.inf
+    return hit, c
+
+
+@_jit
 def obstacle_cost(C, S, F, Q, j, ax, ay, az, bx, by, bz, ca, cb):
     """The obstacle terms of rollout step j, the motion a → b:
 
@@ -107,54 +165,36 @@ def obstacle_cost(C, S, F, Q, j, ax, ay, az, bx, by, bz, ca, cb):
 
     the indicator of eq. 22 on the whole segment, and a graded clearance term inside a margin m
     (Nav2's "critical cost" idea: of two collision-free rollouts the one farther from the
-    obstacles costs less, which the indicator alone cannot tell apart); c is the clearance at b
-    (or the least found along the motion when it had to be traced).
+    obstacles costs less, which the indicator alone cannot tell apart); c is the least
+    clearance found along the motion.
 
-    With the distance field F (`world.field`, the default), ca and cb are the field's clearances
-    at a and b (`end_clearance`; the caller carries each step's cb to the next as ca): they
-    cover the segment when ca + cb − 2·err ≥ ‖b − a‖ (the balls of radius ca − err and cb − err
-    about the ends, clear of obstacles by the field's error bound err, then cover it), which
-    costs no further read; otherwise the midpoint's ball is tried, and failing that the segment
-    is sphere-traced (`field.field_segment_bound`). The field's verdict is within err (≤ (√3/2)
-    resolution) of the surface; the controller's obstacle margin exceeds err, so a motion the
-    field passes stays clear of the real obstacles. With the exact primitives of S
-    (C[C_EXACT] = 1): the segment test of `collision` and, for the graded term, the clearance at
-    b. Moving obstacles are tested at their predicted positions over the step: the chords of
-    their motion in Q (`world.moving.moving_chords`, made once an iteration).
-    The vehicle radius (grown by the controller's margin) is S's."""
+    With the distance field F (`world.field`, the default): `field_step_clearance`, ca and cb
+    being the field's clearances at a and b, its point tests C[C_SPACING] apart (0: the
+    field's own tolerance, `sample_spacing(F, −1)`); "touches" means c ≤ 0. The controller
+    sets the spacing for the real vehicle radius, and its obstacle margin exceeds the field's
+    error err, so a motion the field passes keeps the real vehicle clear of the obstacles.
+    With the exact primitives of S (C[C_EXACT] = 1): `exact_step`. Moving
+    obstacles are tested at their predicted positions over the step: `moving_step` on the
+    chords of their motion in Q (made once an iteration). The vehicle radius (grown by the
+    controller's margin) is S's."""
     w = C[C_CLEAR]
     m = C[C_MARGIN]
+    graded = w > 0.0 and m > 0.0
     hit = False
     c = math.inf
     if obstacle_count(S) > 0:
         if C[C_EXACT] != 0.0:
-            hit = segment_in_collision(S, ax, ay, az, bx, by, bz)
-            if w > 0.0:
-                c = clearance(S, bx, by, bz)
+            hit, c = exact_step(S, graded, ax, ay, az, bx, by, bz)
         else:
-            err = F[0][FM_ERR]
-            dx, dy, dz = bx - ax, by - ay, bz - az
-            L = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if ca + cb - 2.0 * err >= L and cb > err:
-                c = cb
-            else:  # the midpoint's ball may close the gap; else trace
-                cm = field_clearance(F, 0.5 * (ax + bx), 0.5 * (ay + by), 0.5 * (az + bz))
-                h = 0.5 * L
-                if cm > err and cb > err and ca + cm - 2.0 * err >= h and cm + cb - 2.0 * err >= h:
-                    c = cm if cm < cb else cb
-                else:
-                    enough = m if w > 0.0 and m > err else err
-                    c = field_segment_bound(F, ax, ay, az, bx, by, bz, 0.0, enough)
-                    hit = not (c > 0.0)
+            sp = C[C_SPACING] if C[C_SPACING] > 0.0 else sample_spacing(F, -1.0)
+            c = field_step_clearance(F, sp, ax, ay, az, bx, by, bz, ca, cb)
+            hit = not (c > 0.0)
     if Q.shape[1] > 0:
-        r = S[0][META_RADIUS]
-        if chord_hit(Q, j, r, ax, ay, az, bx, by, bz):
-            hit = True
-        if w > 0.0:
-            cm = chord_clearance(Q, j, r, bx, by, bz)
-            c = cm if cm < c else c
+        hm, cm = moving_step(Q, j, S[0][META_RADIUS], graded, ax, ay, az, bx, by, bz)
+        hit = hit or hm
+        c = cm if cm < c else c
     s = C[C_OBS] if hit else 0.0
-    if w > 0.0 and m > 0.0 and c < m:
+    if graded and c < m:
         e = 1.0 - (c if c > 0.0 else 0.0) / m
         s += w * e * e
     return s

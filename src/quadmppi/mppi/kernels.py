@@ -10,8 +10,8 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..model.dynamics import P_SIZE, feasible_input, rk4_step
 from ..world.collision import obstacle_count
-from ..world.field import FM_RADIUS, field_sd_clamped
-from .cost import C_EXACT, C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
+from ..world.field import FM_ERR, FM_RADIUS, field_sd_clamped, field_sd_nearest
+from .cost import C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
@@ -134,6 +134,8 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     # `cost.end_clearance`'s test, made once here rather than in every lane's call
     use_field = C[C_EXACT] == 0.0 and obstacle_count(S) > 0
     r_field = F[0][FM_RADIUS]
+    refine = C[C_CLEAR] > 0.0 and C[C_MARGIN] > 0.0
+    near = C[C_MARGIN] + 2.0 * F[0][FM_ERR]
     # the blocks of each component: component c has ceil(size_c / LANES) of them
     first = np.zeros(G1 + 1, np.int64)
     for c in range(G1):
@@ -188,9 +190,13 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
                 W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
                 W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
             if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
-                if use_field:  # the field at the steps' ends (`cost.end_clearance`): a branch-free loop
-                    for i in range(n):
-                        E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
+                if use_field:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
+                    for i in range(n):  # loop for every lane, then refined for the few near an obstacle
+                        E[i] = field_sd_nearest(F, W[0, i], W[1, i], W[2, i]) - r_field
+                    if refine:
+                        for i in range(n):
+                            if E[i] < near:
+                                E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
                 else:
                     for i in range(n):
                         E[i] = math.inf
@@ -199,17 +205,19 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
                                                   W[0, i], W[1, i], W[2, i], W[R_CLR, i], E[i])
                     W[R_CLR, i] = E[i]
         if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
+            A = np.zeros(LANES)  # one component's sums, contiguous over lanes (vectorised)
             for g in range(G1):
-                for i in range(n):
-                    maha[k0 + i, g] = 0.0
+                A[:] = 0.0
                 for j in range(N):
                     for m in range(4):
                         if std[m] > 0.0:
                             d = means[g, j, m] - means[0, j, m]
                             r = 1.0 / std[m]
-                            for i in range(n):
+                            for i in range(LANES):
                                 e = (D[j, m, i] - d) * r
-                                maha[k0 + i, g] += e * e
+                                A[i] += e * e
+                for i in range(n):
+                    maha[k0 + i, g] = A[i]
         for i in range(n):
             k = k0 + i
             for j in range(N):

@@ -102,21 +102,27 @@ class GuideService:
         """Window k's [start, end) [s]."""
         return k * self.window, (k + 1) * self.window
 
-    def start(self, t0: float = 0.0, prime: bool = True) -> "GuideService":
+    def start(self, t0: float = 0.0, prime: bool = True, plan_ahead: float = 0.0) -> "GuideService":
         """Plan at once (blocking, in this thread) the windows due by time t0 (with `prime`, or
-        always when wait=True) and, for a periodic reference, the first loop's repair; then
-        launch the worker (a daemon thread) for the windows after. Returns self."""
+        always when wait=True) and, for a periodic reference, the first loop's repair; with
+        plan_ahead > 0 [s] also every window that will be submitted until t0 + plan_ahead
+        (their plans are adopted at their usual times, so the reference flown is the same as
+        without it); then launch the worker (a daemon thread) for the windows after. Returns
+        self. Planning ahead before a flight (`MPPIController.prepare`) keeps the worker from
+        taking a core during the control periods: after one loop of a periodic reference it has
+        nothing left to plan."""
         with self._cond:
             if self._thread is not None and self._thread.is_alive():
                 return self
         if self._t is None:
-            sync = prime or self.wait
+            sync = prime or self.wait or plan_ahead > 0.0
             self._advance(float(t0), wait=sync)  # no worker yet: due windows are planned here, in order
             if sync:
                 with self._cond:
                     self._straddling()
                     self._first_loop()
                     self._rebuild()
+                    self._plan_through(float(t0) + float(plan_ahead))
         with self._cond:
             self._stop = False
             self._thread = threading.Thread(target=_work, args=(weakref.ref(self), self._cond), name="quadmppi-guide",
@@ -251,6 +257,23 @@ class GuideService:
             if changed:
                 self._rebuild()
             return self._traj
+
+    def _plan_through(self, t: float) -> None:
+        """Submit and plan here, in order, the windows `advance` would submit up to time t
+        (with the condition held and no worker running), after those already queued: in
+        increasing order, as the worker would; adoption stays with `advance`."""
+        while self._queue:
+            gen, j = self._queue.popleft()
+            if gen == self._gen and j not in self._results:
+                self._results[j] = self._plan(j)
+        while self._next_submit * self.window <= t + self.ahead:
+            k = self._next_submit
+            if self._last_window() is not None and k > self._last_window():
+                break
+            self._next_submit += 1
+            if self._needs_plan(k):
+                self._pending[self._phase(k)] = k
+                self._results[k] = self._plan(k)
 
     def _wait_for(self, k: int) -> None:
         """Wait (holding the condition) until window k's plan is in; plan it here if no worker runs."""

@@ -221,6 +221,9 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     state0 = ref_state[0].copy()
     pl.reset(state0, float(ref_thrust[0]), seed=seed)
     controller.reset(state0.copy(), 0.0)
+    prepare = getattr(controller, "prepare", None)  # MPPI with a global guide: plan before the flight
+    if callable(prepare):
+        prepare(trajectory, 0.0)
     rng = np.random.default_rng(seed)
 
     states = np.empty((n, 13))

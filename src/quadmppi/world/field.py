@@ -82,7 +82,13 @@ Queries (scalar Numba functions, inline, no allocation, no exceptions):
 
     field_sd(F, x, y, z)             trilinear I(p); outside the box: cap; non-finite p: −cap
     field_clearance(F, x, y, z)      field_sd − r
+    field_sd_nearest(F, x, y, z)     G at the nearest sample: one read, within (√3/2)h too
     field_segment_clearance(F, x0, y0, z0, x1, y1, z1, stop)
+    field_segment_sampled(F, x0, y0, z0, x1, y1, z1, spacing)   fixed-count point tests
+    sample_spacing(F, clear)         the spacing that keeps a ball of radius `clear` clear
+
+The rollouts use the nearest-sample read and the fixed-count point tests (a bounded number of
+reads a step, branch-light); the sphere tracing below serves the host queries.
 
 `field_segment_clearance` sphere-traces the segment p(s) = p0 + s·(p1 − p0)/L, s ∈ [0, L]:
 samples s_0 = 0 < s_1 < … < s_m = L (the end point always included) with
@@ -153,7 +159,8 @@ from . import collision as col
 __all__ = [
     "DistanceField", "FM_CAP", "FM_ERR", "FM_INV", "FM_ORIGIN", "FM_RADIUS", "FM_RES", "FM_SIZE",
     "MAX_TRACE_STEPS", "empty_field", "field_clearance", "field_clearance_batch", "field_sd", "field_sd_batch",
-    "field_sd_clamped", "field_segment_bound", "field_segment_clearance", "field_segment_batch",
+    "field_sd_clamped", "field_sd_nearest", "field_segment_bound", "field_segment_clearance", "field_segment_batch",
+    "field_segment_sampled", "sample_spacing",
 ]
 
 # Slots of F[0] (fmeta).
@@ -249,6 +256,84 @@ def field_sd_clamped(F, x, y, z):
 
 
 @_jit
+def field_sd_nearest(F, x, y, z):
+    """G at the sample nearest p (p clamped into the box first, as in field_sd_clamped): one
+    read instead of trilinear's eight, and the same bound, since |f(p) − G(g)| ≤ ‖p − g‖ ≤
+    (√3/2)·h for the nearest sample g (f is 1-Lipschitz; module doc). Piecewise constant, so
+    for collision tests, not for a graded cost. Branch-free; a non-finite p reads some sample."""
+    fm = F[0]
+    v = F[1]
+    inv = fm[FM_INV]
+    nx, ny, nz = v.shape
+    hx, hy, hz = nx - 1.0, ny - 1.0, nz - 1.0
+    u = (x - fm[FM_ORIGIN]) * inv + 0.5
+    w = (y - fm[FM_ORIGIN + 1]) * inv + 0.5
+    t = (z - fm[FM_ORIGIN + 2]) * inv + 0.5
+    u = 0.0 if not (u > 0.0) else (hx if u > hx else u)
+    w = 0.0 if not (w > 0.0) else (hy if w > hy else w)
+    t = 0.0 if not (t > 0.0) else (hz if t > hz else t)
+    return v[np.uint64(int(u)), np.uint64(int(w)), np.uint64(int(t))]
+
+
+@_jit
+def sample_spacing(F, clear):
+    """The longest spacing s at which point tests prove a straight motion keeps a ball of
+    radius `clear` ≤ r clear of the obstacles: s = 2·√((r − err)² − clear²), r =
+    fmeta[FM_RADIUS], err = fmeta[FM_ERR]; clear < 0 asks for the field's own tolerance,
+    clear = r − 2·err (each point's verdict is within err; the chord between two adds at most
+    err more). Floor 2·err (when clear ≥ r − err, no spacing suffices: see below).
+
+    If consecutive points of a motion, s apart, each have field clearance > 0, the true
+    distance from each to the obstacle set A is > r − err (by (*)). For any a ∈ A and any
+    point q of the chord between two of them, ‖q − a‖ ≥ √((r − err)² − s²/4) = clear. The
+    controller passes the real vehicle radius (its rollouts test the ball grown by its
+    obstacle margin, which exceeds err): a motion its rollouts pass keeps the real vehicle
+    clear. With r = 0.4 m, clear = 0.25 m and h = 0.1 m: s ≈ 0.38 m."""
+    fm = F[0]
+    r = fm[FM_RADIUS]
+    err = fm[FM_ERR]
+    c = clear if clear >= 0.0 else r - 2.0 * err
+    q = (r - err) * (r - err) - c * c
+    s = 2.0 * math.sqrt(q) if q > 0.0 else 0.0
+    return s if s > 2.0 * err else 2.0 * err
+
+
+@_jit
+def _motion(x0, y0, z0, x1, y1, z1):
+    """(dx, dy, dz, L, finite) of the straight motion p0 → p1: its displacement, its length,
+    and whether both are finite (a non-finite motion counts as a collision)."""
+    dx = x1 - x0
+    dy = y1 - y0
+    dz = z1 - z0
+    L = math.sqrt(dx * dx + dy * dy + dz * dz)
+    return dx, dy, dz, L, math.isfinite(L) and math.isfinite(x0) and math.isfinite(y0) and math.isfinite(z0)
+
+
+@_jit
+def field_segment_sampled(F, x0, y0, z0, x1, y1, z1, spacing):
+    """The least field clearance (nearest-sample reads, minus r) at the interior points
+    p0 + (i/M)(p1 − p0), i = 1 … M − 1, M = ⌈L/spacing⌉ (at most MAX_TRACE_STEPS): with the two
+    ends' clearances and this > 0 and spacing = `sample_spacing(F, clear)`, the motion keeps a
+    ball of radius `clear` off the obstacles. +inf when no interior point is needed (L ≤
+    spacing); −cap − r for a non-finite segment. A fixed number of reads, no sphere tracing:
+    the rollouts' test of a step whose end balls do not cover it (`cost.field_step_clearance`)."""
+    fm = F[0]
+    r = fm[FM_RADIUS]
+    dx, dy, dz, L, ok = _motion(x0, y0, z0, x1, y1, z1)
+    if not ok:
+        return -fm[FM_CAP] - r
+    M = int(math.ceil(L / spacing))
+    M = MAX_TRACE_STEPS if M > MAX_TRACE_STEPS else M
+    best = math.inf
+    inv = 1.0 / M if M > 0 else 0.0
+    for i in range(1, M):
+        a = i * inv
+        c = field_sd_nearest(F, x0 + a * dx, y0 + a * dy, z0 + a * dz)
+        best = c if c < best else best
+    return best - r
+
+
+@_jit
 def field_clearance(F, x, y, z):
     """field_sd − r [m]: within err of the true clearance wherever |sd| < cap (module doc):
     > err means free, ≤ −err in collision, in between maybe."""
@@ -292,11 +377,8 @@ def field_segment_bound(F, x0, y0, z0, x1, y1, z1, stop, enough):
     fm = F[0]
     err = fm[FM_ERR]
     r = fm[FM_RADIUS]
-    dx = x1 - x0
-    dy = y1 - y0
-    dz = z1 - z0
-    L = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if not (math.isfinite(L) and math.isfinite(x0) and math.isfinite(y0) and math.isfinite(z0)):
+    dx, dy, dz, L, ok = _motion(x0, y0, z0, x1, y1, z1)
+    if not ok:
         return -fm[FM_CAP] - r
     lb = coarse_sd(F, x0, y0, z0) - err - r - L
     if lb >= enough:
