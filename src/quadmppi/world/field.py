@@ -231,21 +231,30 @@ def field_sd(F, x, y, z):
 
 
 @_jit
+def _clamped_coords(F, x, y, z, shift):
+    """p in sample units, (p − origin)/h + shift on each axis, clamped into [0, n − 1]; a NaN
+    coordinate gives 0. Branch-free (selects), for the lane loops."""
+    fm = F[0]
+    nx, ny, nz = F[1].shape
+    inv = fm[FM_INV]
+    u = (x - fm[FM_ORIGIN]) * inv + shift
+    w = (y - fm[FM_ORIGIN + 1]) * inv + shift
+    t = (z - fm[FM_ORIGIN + 2]) * inv + shift
+    hx, hy, hz = nx - 1.0, ny - 1.0, nz - 1.0
+    u = 0.0 if not (u > 0.0) else (hx if u > hx else u)
+    w = 0.0 if not (w > 0.0) else (hy if w > hy else w)
+    t = 0.0 if not (t > 0.0) else (hz if t > hz else t)
+    return u, w, t
+
+
+@_jit
 def field_sd_clamped(F, x, y, z):
     """field_sd without branches, for loops over many points at once: p is clamped into the box
     first, and since every sample on the box's faces holds cap, a point outside gets cap, as in
     field_sd. A non-finite coordinate reads some sample of the box (callers test finiteness)."""
-    fm = F[0]
     v = F[1]
-    inv = fm[FM_INV]
     nx, ny, nz = v.shape
-    hx, hy, hz = nx - 1.0, ny - 1.0, nz - 1.0
-    u = (x - fm[FM_ORIGIN]) * inv
-    w = (y - fm[FM_ORIGIN + 1]) * inv
-    t = (z - fm[FM_ORIGIN + 2]) * inv
-    u = 0.0 if not (u > 0.0) else (hx if u > hx else u)
-    w = 0.0 if not (w > 0.0) else (hy if w > hy else w)
-    t = 0.0 if not (t > 0.0) else (hz if t > hz else t)
+    u, w, t = _clamped_coords(F, x, y, z, 0.0)
     a = min(int(u), nx - 2)
     b = min(int(w), ny - 2)
     c = min(int(t), nz - 2)
@@ -261,17 +270,8 @@ def field_sd_nearest(F, x, y, z):
     read instead of trilinear's eight, and the same bound, since |f(p) − G(g)| ≤ ‖p − g‖ ≤
     (√3/2)·h for the nearest sample g (f is 1-Lipschitz; module doc). Piecewise constant, so
     for collision tests, not for a graded cost. Branch-free; a non-finite p reads some sample."""
-    fm = F[0]
     v = F[1]
-    inv = fm[FM_INV]
-    nx, ny, nz = v.shape
-    hx, hy, hz = nx - 1.0, ny - 1.0, nz - 1.0
-    u = (x - fm[FM_ORIGIN]) * inv + 0.5
-    w = (y - fm[FM_ORIGIN + 1]) * inv + 0.5
-    t = (z - fm[FM_ORIGIN + 2]) * inv + 0.5
-    u = 0.0 if not (u > 0.0) else (hx if u > hx else u)
-    w = 0.0 if not (w > 0.0) else (hy if w > hy else w)
-    t = 0.0 if not (t > 0.0) else (hz if t > hz else t)
+    u, w, t = _clamped_coords(F, x, y, z, 0.5)  # + ½: int() then rounds to the nearest sample
     return v[np.uint64(int(u)), np.uint64(int(w)), np.uint64(int(t))]
 
 
