@@ -153,3 +153,38 @@ def test_fly_under_a_fault(tmp_path, capsys):
     assert "fault" in text and "mass+20" in text and "η̂ / η" in text
     r = json.loads(js.read_text())
     assert r["fault"] == "mass+20" and r["error_mean_m"] < 0.05  # without the observer: 0.13 m
+
+
+def test_px4_bad_url_exits_2_with_one_line(capsys):
+    _one_line_error(capsys, ["px4", "circle", "--connect", "tcp://1.2.3.4:5760", "--K", "64"], "connect", "udpin")
+
+
+def test_px4_bad_vehicle_file_exits_2_with_one_line(tmp_path, capsys):
+    f = tmp_path / "quad.toml"
+    f.write_text("[thrust_map]\nthr_mdl_fac = 3\n")
+    _one_line_error(capsys, ["px4", "circle", "--vehicle", str(f)], "thr_mdl_fac", "3")
+
+
+def test_px4_without_a_vehicle_exits_2_with_one_line(capsys):
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    _one_line_error(capsys, ["px4", "circle", "--K", "64", "--timeout", "0.3", "--connect", f"udpin://127.0.0.1:{port}"],
+                    "heartbeat")
+
+
+@pytest.mark.parametrize("argv, word", [(["sitl", "--at", "1,2"], "X,Y,Z"), (["sitl", "--offboard", "nowhere"],
+                                                                           "HOST:PORT")])
+def test_sitl_bad_arguments_exit_2_with_one_line(capsys, argv, word):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and word in err
+
+
+def test_sitl_bad_rate_exits_2_with_one_line(capsys):
+    _one_line_error(capsys, ["sitl", "--rate", "0"], "rate")

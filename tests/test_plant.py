@@ -270,7 +270,8 @@ def test_fly_hover_has_zero_error():
     assert np.array_equal(ctrl.reset_state, ref.sample([0.0]).state[0])
     m = log.metrics()
     assert set(m) == {"error_mean_m", "error_std_m", "error_max_m", "iteration_ms", "realtime_factor",
-                      "diverged", "collisions", "min_clearance_m", "duration_s"}
+                      "diverged", "collisions", "min_clearance_m", "duration_s", "deadline_misses"}
+    assert m["deadline_misses"] == 0  # a simulated flight has no deadlines (the bridge's do)
     assert set(m["iteration_ms"]) == {"p50", "p99", "max"}
     assert m["error_max_m"] < 1e-9
     assert m["duration_s"] == pytest.approx(2.0)

@@ -89,6 +89,51 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
     fa.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    si = sub.add_parser("sitl", help="the simulated vehicle as a PX4-like MAVLink endpoint over UDP")
+    si.add_argument("--at", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
+                    help="the pad the vehicle boots on, ENU [m] (default 0,0,0; the ground is at its height)")
+    si.add_argument("--yaw", type=float, default=0.0, help="heading at boot, ENU [deg] (default 0: facing east)")
+    si.add_argument("--vehicle", type=Path, default=None, metavar="FILE",
+                    help="the simulated vehicle and its motor curve: a vehicle TOML file (the bridge's format)")
+    si.add_argument("--fault", default=None, metavar="NAME|FILE",
+                    help="what the real flight adds: a preset (" + ", ".join(_FAULT_NAMES) + ") or a fault TOML file")
+    si.add_argument("--lockstep", action="store_true",
+                    help="advance one control period per setpoint received (for tests and slow machines)")
+    si.add_argument("--rate", type=float, default=100.0, help="telemetry rate [Hz] (default 100; the bridge asks "
+                                                               "for ODOMETRY at 250)")
+    si.add_argument("--offboard", type=_host_port, default=("127.0.0.1", 14540), metavar="HOST:PORT",
+                    help="where offboard programs listen (default 127.0.0.1:14540)")
+    si.add_argument("--gcs", type=_host_port, default=("127.0.0.1", 14550), metavar="HOST:PORT",
+                    help="where ground stations listen (default 127.0.0.1:14550)")
+    si.add_argument("--ports", type=_port_pair, default=(14580, 18570), metavar="OFFBOARD,GCS",
+                    help="local UDP ports the vehicle sends from and listens on (default 14580,18570)")
+    si.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
+    si.add_argument("--seed", type=_nonneg_int, default=0)
+
+    px = sub.add_parser("px4", help="fly a trajectory on a PX4 vehicle (or quadmppi sitl) through MAVLink offboard")
+    px.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
+    px.add_argument("--connect", default="udpin://0.0.0.0:14540", metavar="URL",
+                    help="MAVLink URL (default udpin://0.0.0.0:14540, where PX4 SITL and quadmppi sitl send)")
+    px.add_argument("--vehicle", type=Path, default=None, metavar="FILE",
+                    help="vehicle TOML file: the controller's VehicleParams and the thrust map (default Table I, "
+                         "linear map with T_max = t_max)")
+    px.add_argument("--controller", default="mppi", choices=CONTROLLERS)
+    px.add_argument("--config", default="default", choices=CONFIGS)
+    px.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
+    px.add_argument("--scene", default=None, help="obstacles the controller avoids: a built-in name or a TOML file")
+    px.add_argument("--loops", type=_positive_int, default=1, help="loops of the trajectory after the lead-in (default 1)")
+    px.add_argument("--lockstep", action="store_true", help="tick on the vehicle's time (quadmppi sitl --lockstep)")
+    px.add_argument("--hand-back", default="hold", choices=("hold", "land", "none"),
+                    help="what the vehicle does when the flight ends (default hold)")
+    px.add_argument("--stale-after", type=float, default=50.0, metavar="MS",
+                    help="an estimate older than this is not planned from (default 50 ms)")
+    px.add_argument("--timeout", type=float, default=10.0, metavar="S",
+                    help="wait this long for the vehicle's heartbeat and first estimate (default 10 s)")
+    px.add_argument("--seed", type=_nonneg_int, default=0)
+    px.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
+    px.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
+    px.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     t = sub.add_parser("table3", help="Table III: MPPI, MPC and SE(3) on the four trajectories")
     t.add_argument("--loops", type=_positive_int, default=20, help="loops per run (default 20, as the paper)")
     t.add_argument("--controllers", type=_names(CONTROLLERS), default=list(TABLE3_CONTROLLERS),
@@ -100,6 +145,32 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    import math
+
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected three finite numbers X,Y,Z")
+    return vals  # type: ignore[return-value]
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT with PORT in 1–65535")
+    return host or "127.0.0.1", int(port)
+
+
+def _port_pair(text: str) -> tuple[int, int]:
+    parts = text.split(",")
+    if len(parts) != 2 or not all(p.isdigit() and 0 <= int(p) < 65536 for p in parts):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two ports OFFBOARD,GCS (0 = any free one)")
+    return int(parts[0]), int(parts[1])
 
 
 def _names(allowed):
@@ -314,12 +385,141 @@ def cmd_fly(args) -> int:
     return 1 if m["diverged"] else 0
 
 
+def cmd_sitl(args) -> int:
+    import math
+    import time
+
+    from .sitl import Endpoint, SitlParams, SitlServer
+    from .sitl.px4 import MotorCurve, read_vehicle_file
+    from .sim.plant import PlantParams
+
+    plant = _fault(args.fault)[1] if args.fault is not None else PlantParams()
+    motors = MotorCurve(rotor_thrust_max=plant.vehicle.t_max)
+    if args.vehicle is not None:
+        vehicle, motors, unused = read_vehicle_file(args.vehicle)
+        if args.fault is not None and plant.vehicle != PlantParams().vehicle:
+            raise ValueError(f"--vehicle {args.vehicle} and --fault {args.fault}: both set the true vehicle; "
+                             "give it in one place")
+        plant = plant.replace(vehicle=vehicle)
+        if unused:
+            print(f"note: {args.vehicle}: thrust_map.{', '.join(unused)} concern the flight controller (the "
+                  "bridge); the simulated vehicle does not use them", file=sys.stderr)
+    if not (math.isfinite(args.rate) and 1 <= args.rate <= 1000):
+        raise ValueError(f"--rate {args.rate}: must be in [1, 1000] Hz")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration {args.duration}: must be a number > 0 s")
+    params = SitlParams(plant=plant, motors=motors, start=args.at, start_yaw=math.radians(args.yaw), seed=args.seed)
+    links = (Endpoint(("0.0.0.0", args.ports[0]), args.offboard), Endpoint(("0.0.0.0", args.ports[1]), args.gcs))
+
+    def event(t, what):
+        print(f"[{t:8.3f} s] {what}", flush=True)
+
+    server = SitlServer(params, links=links, lockstep=args.lockstep, telemetry_rate=args.rate, on_event=event)
+    p = server.ports
+    print(f"quadmppi sitl: PX4-like quadrotor on a pad at {tuple(round(v, 3) for v in args.at)} m (ENU), "
+          f"{'fault ' + args.fault if args.fault else 'nominal plant'}; sending to {args.offboard[0]}:{args.offboard[1]} "
+          f"(offboard) from UDP {p[0]} and to {args.gcs[0]}:{args.gcs[1]} (ground station) from {p[1]}; "
+          f"{'lock-step' if args.lockstep else 'real time'}; Ctrl-C stops", flush=True)
+    server.start()
+    try:
+        t0 = time.monotonic()
+        while args.duration is None or time.monotonic() - t0 < args.duration:
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    v = server.vehicle
+    print(f"stopped at {v.t:.2f} s simulated: {v.mode_name}, {'armed' if v.armed else 'disarmed'}, "
+          f"{v.setpoints} setpoints received", flush=True)
+    return 0
+
+
+def cmd_px4(args) -> int:
+    import math
+    import threading
+
+    import numpy as np
+
+    from .bridge import Airframe, BridgeConfig, MavlinkLink, OffboardBridge
+    from .experiments.common import make_controller
+    from .io import write_json
+    from .reference import load_trajectory
+
+    traj = load_trajectory(args.trajectory)
+    airframe = Airframe.load(args.vehicle) if args.vehicle is not None else Airframe.default()
+    scene = None
+    if args.scene is not None:
+        from .world import load_scene
+
+        scene = load_scene(args.scene)
+    if not (math.isfinite(args.stale_after) and args.stale_after > 0):
+        raise ValueError(f"--stale-after {args.stale_after}: must be a number > 0 ms")
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise ValueError(f"--timeout {args.timeout}: must be a number > 0 s")
+    config = BridgeConfig(lockstep=args.lockstep, hand_back=args.hand_back, stale_after=args.stale_after * 1e-3,
+                          stale_abort=max(0.5, args.stale_after * 1e-3), connect_timeout=args.timeout)
+    ctrl = make_controller(args.controller, vehicle=airframe.vehicle, K=args.K, seed=args.seed, config=args.config,
+                           scene=scene)
+    progress = "px4" if not args.no_progress and sys.stderr.isatty() else False
+    with MavlinkLink(args.connect) as link:
+        print(f"connecting on {args.connect} …", flush=True)
+        log = OffboardBridge(link, airframe, config).fly(ctrl, traj, loops=args.loops, progress=progress,
+                                                          stop=threading.Event())
+    flown = log.since(log.lead_in)
+    m = flown.metrics()
+    it = log.metrics()["iteration_ms"]
+    age = log.estimate_age[np.isfinite(log.estimate_age)] * 1e3
+    stale = int(np.count_nonzero(log.estimated == 0))
+    rows = [
+        ("trajectory", traj.name),
+        ("controller", f"{ctrl.name} ({args.config}, K={ctrl.config.K}, N={ctrl.config.N})" if ctrl.name == "mppi"
+         else ctrl.name),
+        ("vehicle", f"{args.connect}" + (f", {args.vehicle}" if args.vehicle else "")),
+        ("flight", f"lead-in {log.lead_in:.2f} s + {args.loops} × {traj.period:.2f} s; {log.outcome}"),
+        ("error mean ± std", f"{m['error_mean_m']:.3f} ± {m['error_std_m']:.3f} m (after the lead-in)"),
+        ("error max", f"{m['error_max_m']:.3f} m"),
+        ("iteration p50 / p99 / max", f"{it['p50']:.2f} / {it['p99']:.2f} / {it['max']:.2f} ms"),
+        ("deadline misses", f"{log.metrics()['deadline_misses']} of {len(log)} periods"),
+        ("stale estimates", f"{stale} periods (older than {args.stale_after:g} ms)"),
+        ("estimate age p50 / max", f"{np.median(age):.1f} / {age.max():.1f} ms" if age.size else "–"),
+    ]
+    if scene is not None:
+        inside = scene.collides(log.state[:, 0:3])
+        from .sim.flight import count_entries
+
+        rows += [("scene", scene.name), ("collisions (estimates, 100 Hz)", str(count_entries(inside))),
+                 ("min clearance (estimates)", f"{float(np.min(scene.clearance(log.state[:, 0:3]))):.3f} m")]
+    width = max(len(k) for k, _ in rows)
+    for k, v in rows:
+        print(f"{k:<{width}}  {v}")
+    if args.out is not None:
+        from .plots import plot_error, plot_path_3d
+
+        args.out.mkdir(parents=True, exist_ok=True)
+        plot_path_3d(log, args.out / f"{traj.name}_px4_path.png")
+        plot_error(log, args.out / f"{traj.name}_px4_error.png")
+        log.save(args.out / f"{traj.name}_px4_log.npz")
+        print(f"wrote {args.out}/{traj.name}_px4_path.png, {traj.name}_px4_error.png, {traj.name}_px4_log.npz")
+    if args.json is not None:
+        write_json(args.json, {
+            "trajectory": traj.name, "controller": ctrl.name, "connect": args.connect, "loops": args.loops,
+            "lead_in_s": log.lead_in, "outcome": log.outcome, "error_mean_m": m["error_mean_m"],
+            "error_std_m": m["error_std_m"], "error_max_m": m["error_max_m"],
+            "iteration_ms": {k: it[k] for k in ("p50", "p99", "max")},
+            "deadline_misses": log.metrics()["deadline_misses"], "stale_periods": stale, "periods": len(log),
+        })
+    if log.outcome.startswith("interrupted"):
+        return 130
+    return 0 if log.outcome == "completed" else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing,
-                "faults": cmd_faults}[args.command](args)
-    except (ValueError, OSError) as exc:
+                "faults": cmd_faults, "sitl": cmd_sitl, "px4": cmd_px4}[args.command](args)
+    except (ValueError, OSError) as exc:  # bridge.BridgeError is a ConnectionError
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")
         return 2

@@ -211,6 +211,22 @@ class MPPIController:
         self.state = MPPIState(nominal, t_plan, nominal[0].copy(), self.state.iteration + 1)
         return cmd
 
+    def planned(self, t: float, state: np.ndarray) -> Command:
+        """The command the last nominal sequence plans for time t [s] (a missed deadline's
+        command): u_nom interpolated at t + lead (Sec. IV-B, held beyond its end), made feasible
+        at `state`'s body rates and limited. Reads only the last `MPPIState`, so it may be called
+        while `step` runs on another thread."""
+        s = self.state
+        x = validated(state, True)
+        if x is None:
+            return self._safe_command()
+        c = self.config
+        j = (float(t) + self._lead - s.t) / c.dt
+        i = int(min(max(math.floor(j), 0), c.N - 1))
+        w = min(max(j - i, 0.0), 1.0) if i + 1 < c.N else 0.0
+        u = s.nominal[i] * (1.0 - w) + s.nominal[min(i + 1, c.N - 1)] * w
+        return self._output(x, u)
+
     def prepare(self, trajectory, t: float = 0.0) -> None:
         """Before a flight along `trajectory` from time t [s]: let the global guide plan the
         detours of one period (the whole reference if it is not periodic) now, in this thread,

@@ -99,7 +99,7 @@ def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
     return s
 
 
-@njit(cache=True, parallel=True, fastmath=FAST, error_model="numpy")
+@njit(cache=True, parallel=True, nogil=True, fastmath=FAST, error_model="numpy")
 def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha):
     """Roll out K perturbed input sequences from x0 and write their costs.
 

@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
+from .. import tomlfile
 from ..vehicle import VehicleParams
 from .battery import Battery
 from .estimator import EstimatorParams
@@ -129,41 +129,12 @@ def load(path: str | Path) -> PlantParams:
 
 
 def _read(path: str | Path) -> dict:
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ValueError(f"{p}: no such fault file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{p}: cannot read the fault file ({exc})") from None
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML ({exc})") from None
-
-
-def _fields(cls) -> dict[str, dataclasses.Field]:
-    return {f.name: f for f in dataclasses.fields(cls)}
-
-
-def _value(v):
-    """TOML arrays become tuples (the dataclasses hold tuples)."""
-    return tuple(v) if isinstance(v, list) else v
+    return tomlfile.read(path, "fault file")
 
 
 def _build(cls, table, section: str, source: str, base=None, extra: tuple[str, ...] = ()):
-    if not isinstance(table, dict):
-        raise ValueError(f"{source}: {section} = {table!r}: must be a table")
-    allowed = {n: f for n, f in _fields(cls).items() if n not in _NESTED or cls is not PlantParams}
-    for key in table:
-        if key not in allowed and key not in extra:
-            raise ValueError(f"{source}: {section}.{key}: unknown field; expected one of "
-                             f"{', '.join(list(allowed) + list(extra))}")
-    kw = {k: _value(v) for k, v in table.items() if k not in extra}
-    try:
-        return dataclasses.replace(base, **kw) if base is not None else cls(**kw)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{source}: {section}.{exc}") from None
+    return tomlfile.build(cls, table, section, source, base, extra,
+                          exclude=_NESTED if cls is PlantParams else ())
 
 
 def from_dict(spec: dict, source: str = "fault", base: PlantParams | None = None) -> PlantParams:
@@ -217,35 +188,14 @@ def from_dict(spec: dict, source: str = "fault", base: PlantParams | None = None
 def dumps(plant: PlantParams, description: str | None = None) -> str:
     """The fault file of `plant`: the fields that differ from `PlantParams()`; `load` reads it back equal."""
     ref = PlantParams()
-    lines = [f"description = {_toml(description)}"] if description else []
-
-    def table(name, obj, default):
-        rows = [f"{f.name} = {_toml(getattr(obj, f.name))}" for f in dataclasses.fields(obj)
-                if f.name not in _NESTED or not isinstance(obj, PlantParams)
-                if getattr(obj, f.name) is not None
-                if default is None or getattr(obj, f.name) != getattr(default, f.name)]
-        if rows:
-            lines.extend(["", f"[{name}]", *rows])
-
-    table("vehicle", plant.vehicle, ref.vehicle)
-    table("plant", plant, ref)
+    lines = [f"description = {tomlfile.value(description)}"] if description else []
+    lines += tomlfile.table("vehicle", plant.vehicle, ref.vehicle)
+    lines += tomlfile.table("plant", plant, ref, exclude=_NESTED)
     if plant.turbulence is not None:
-        table("turbulence", plant.turbulence, None)
+        lines += tomlfile.table("turbulence", plant.turbulence)
     for g in plant.gusts:
-        lines.extend(["", "[[gusts]]", *[f"{f.name} = {_toml(getattr(g, f.name))}" for f in dataclasses.fields(g)]])
+        lines += ["", "[[gusts]]", *tomlfile.table("gusts", g)[2:]]
     if plant.battery is not None:
-        table("battery", plant.battery, None)
-    table("estimator", plant.estimator, ref.estimator)
+        lines += tomlfile.table("battery", plant.battery)
+    lines += tomlfile.table("estimator", plant.estimator, ref.estimator)
     return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def _toml(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (tuple, list)):
-        return "[" + ", ".join(_toml(x) for x in v) + "]"
-    raise ValueError(f"{v!r}: cannot be written as TOML")

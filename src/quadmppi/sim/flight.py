@@ -27,9 +27,10 @@ os.umask(_UMASK)
 DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
 
 _ARRAYS = ("t", "state", "reference", "command", "compute_time", "plant_force", "thrust_efficiency", "estimate", "ess",
-           "temperature")
+           "temperature", "deadline_missed", "estimate_age", "estimated")
 _SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions", "min_clearance",
-            "control_period")
+            "control_period", "lead_in", "outcome")
+_OPTIONAL = {"lead_in": 0.0, "outcome": "completed"}  # scalars that logs of older versions lack
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,6 +47,13 @@ class FlightLog:
     ess: the effective sample size of the period's rollout weights (1/Σw², the controller's
     `last_ess` after `step`) and temperature: the λ those weights used (`last_lambda`),
     both NaN for a controller without them (and in logs written before they existed).
+    A flight through the MAVLink bridge (`quadmppi.bridge`) adds: deadline_missed (1 where the
+    step missed its deadline and the previous plan was sent, 0 where it did not, NaN where no step
+    ran), estimate_age [s] (how old the estimate was when the period began), estimated (1 where the
+    state column is the vehicle's estimate, 0 where none was fresh and the reference stands in),
+    lead_in [s] (the flight from rest before the trajectory, `reference.LeadIn`) and outcome
+    ("completed", "stopped", "interrupted (Ctrl-C)", …). In simulation these are NaN / 0 /
+    "completed".
     """
 
     t: np.ndarray  # (n,) s
@@ -67,11 +75,17 @@ class FlightLog:
     estimate: np.ndarray | None = None  # (n, 4): force N world (3), thrust scale
     ess: np.ndarray | None = None  # (n,) effective sample size of the rollout weights (NaN: none)
     temperature: np.ndarray | None = None  # (n,) λ of the rollout weights (NaN: none)
+    deadline_missed: np.ndarray | None = None  # (n,) 1 missed, 0 met, NaN no step (bridge flights)
+    estimate_age: np.ndarray | None = None  # (n,) s, age of the estimate at the period's start (bridge flights)
+    estimated: np.ndarray | None = None  # (n,) 1 where the state column is an estimate (bridge flights)
+    lead_in: float = 0.0  # s, the flight from rest before the trajectory proper (bridge flights)
+    outcome: str = "completed"  # how the run ended
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.t))
         for name, shape in (("plant_force", (n, 3)), ("thrust_efficiency", (n,)), ("estimate", (n, 4)), ("ess", (n,)),
-                            ("temperature", (n,))):
+                            ("temperature", (n,)), ("deadline_missed", (n,)), ("estimate_age", (n,)),
+                            ("estimated", (n,))):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.full(shape, np.nan))
         for name in _ARRAYS:
@@ -80,7 +94,8 @@ class FlightLog:
             object.__setattr__(self, name, a)
         for name, shape in (("state", (n, 13)), ("reference", (n, 13)), ("command", (n, 4)),
                             ("compute_time", (n,)), ("plant_force", (n, 3)), ("thrust_efficiency", (n,)),
-                            ("estimate", (n, 4)), ("ess", (n,)), ("temperature", (n,))):
+                            ("estimate", (n, 4)), ("ess", (n,)), ("temperature", (n,)), ("deadline_missed", (n,)),
+                            ("estimate_age", (n,)), ("estimated", (n,))):
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name}: shape {getattr(self, name).shape}, expected {shape}")
 
@@ -125,6 +140,7 @@ class FlightLog:
             "collisions": int(self.collisions),
             "min_clearance_m": float(self.min_clearance),
             "duration_s": self.duration_s,
+            "deadline_misses": int(np.nansum(self.deadline_missed)),
         }
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -153,11 +169,16 @@ class FlightLog:
         with np.load(Path(path), allow_pickle=False) as z:
             # logs of older versions lack the disturbance columns, ess and temperature (NaN then)
             kw = {k: z[k] for k in _ARRAYS if k in z.files}
-            kw.update({k: z[k].item() for k in _SCALARS})
+            kw.update({k: z[k].item() for k in _SCALARS if k in z.files or k not in _OPTIONAL})
         return cls(**kw)
 
     def replace(self, **changes) -> "FlightLog":
         return dataclasses.replace(self, **changes)
+
+    def since(self, t0: float) -> "FlightLog":
+        """The rows at t >= t0 [s] (the trajectory proper after a bridge flight's lead-in: `since(log.lead_in)`)."""
+        keep = self.t >= t0 - 1e-9
+        return dataclasses.replace(self, **{k: getattr(self, k)[keep] for k in _ARRAYS})
 
 
 def count_entries(inside: np.ndarray) -> int:

@@ -525,6 +525,20 @@ class Plant:
         self._history = np.tile(self._x, (self._latency_steps + 1, 1))
         self._errors = EstimateErrors(p.estimator, int(seed)) if p.estimator.active else None
 
+    def set_state(self, state: np.ndarray, reset_rate_loop: bool = False) -> None:
+        """Replace the body state (a contact with the ground, say), keeping the rotors' thrusts, the
+        command in force and the clock; `reset_rate_loop` zeroes the rate loop's integrator and
+        filter as PX4 does while landed."""
+        x = np.asarray(state, dtype=np.float64).reshape(-1)
+        if x.shape != (13,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"state: expected a finite (13,) state, got shape {x.shape}")
+        self._x[:] = x
+        self._x[3:7] /= np.linalg.norm(self._x[3:7])
+        if reset_rate_loop:
+            self._rate_int[:] = 0.0
+            self._rate_dfilt[:] = 0.0
+            self._rate_prev[:] = self._x[10:13]
+
     def step(self, command, duration: float = 0.01) -> np.ndarray:
         """Send `command` (Command or [F, ωx, ωy, ωz]) and advance `duration` s; returns the state."""
         dt = self.params.dt
