@@ -437,7 +437,6 @@ def cmd_sitl(args) -> int:
 
 def cmd_px4(args) -> int:
     import math
-    import threading
 
     import numpy as np
 
@@ -464,8 +463,7 @@ def cmd_px4(args) -> int:
     progress = "px4" if not args.no_progress and sys.stderr.isatty() else False
     with MavlinkLink(args.connect) as link:
         print(f"connecting on {args.connect} …", flush=True)
-        log = OffboardBridge(link, airframe, config).fly(ctrl, traj, loops=args.loops, progress=progress,
-                                                          stop=threading.Event())
+        log = OffboardBridge(link, airframe, config).fly(ctrl, traj, loops=args.loops, progress=progress)
     flown = log.since(log.lead_in)
     m = flown.metrics()
     it = log.metrics()["iteration_ms"]
