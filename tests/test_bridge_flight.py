@@ -63,6 +63,10 @@ def test_bridge_flies_the_lockstep_sitl_for_3_s(mppi):
         assert time.monotonic() - t_back < 1.0
         assert sitl.vehicle.mode_name == "AUTO.LOITER"
         assert any("handed back" in s for s in said)
+        # provenance: the controller flown and the bridge's settings, no plant (a real vehicle)
+        prov = log.provenance_dict()
+        assert prov["controller"]["config"]["K"] == mppi.config.K and prov["bridge"]["lockstep"] is True
+        assert prov["plant"] is None and prov["airframe"]["vehicle"]["mass"] == mppi.vehicle.mass
     finally:
         sitl.stop()
         link.close()

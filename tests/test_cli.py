@@ -78,6 +78,10 @@ def test_table3_on_one_short_loop_gives_complete_json(tmp_path, capsys):
         assert set(res) == {"mean", "std", "max"}
         assert 0 <= res["mean"] <= res["max"] < 2.0 and res["std"] >= 0
     assert (out / "table3.csv").read_text().count("\n") == 4  # header + 3 controllers
+    prov = json.loads(js.read_text())["provenance"]
+    assert prov["command_line"].startswith("quadmppi table3 --loops 1") and prov["seed"] == 0
+    assert set(prov["controllers"]) == {"mppi", "mpc", "se3"}
+    assert prov["controllers"]["mppi"]["config"]["K"] == 896 and "horizon" in prov["controllers"]["mpc"]["params"]
     assert (out / "fig6_slanted_circle.png").stat().st_size > 10_000
 
 
@@ -106,6 +110,9 @@ def test_timing_command_json_and_plot(tmp_path, capsys):
         assert 0 < x["median_ms"] <= x["p99_ms"] <= x["max_ms"]
     assert (tmp_path / "timing_cpu.png").exists()
     assert "median ms" in capsys.readouterr().out
+    prov = r["provenance"]
+    assert prov["command_line"].startswith("quadmppi timing --K 64 128") and prov["quadmppi_version"]
+    assert prov["K"] == [64, 128] and prov["N"] == [5] and prov["iterations"] == 5
 
 
 def test_faults_command_table_json_and_figure(tmp_path, capsys):
@@ -130,6 +137,9 @@ def test_faults_command_table_json_and_figure(tmp_path, capsys):
         assert by[(f, "mppi")]["error_mean_m"] < by[(f, "mppi-plain")]["error_mean_m"]
     assert (out / "faults.png").stat().st_size > 10_000
     assert (out / "faults.csv").read_text().count("\n") == 7
+    prov = json.loads(js.read_text())["provenance"]
+    assert prov["command_line"].startswith("quadmppi faults") and prov["seed"] == 0
+    assert set(prov["faults"]) == {"mass+20", "heavy"} and "mass = 1.573" in prov["faults"]["heavy"]
 
 
 @pytest.mark.parametrize("argv, word", [
@@ -188,3 +198,138 @@ def test_sitl_bad_arguments_exit_2_with_one_line(capsys, argv, word):
 
 def test_sitl_bad_rate_exits_2_with_one_line(capsys):
     _one_line_error(capsys, ["sitl", "--rate", "0"], "rate")
+
+
+def test_version_is_the_installed_one(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"quadmppi {version('quadmppi')}"
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["fly", "circle", "--controller", "se3", "--K", "256"], ("--K 256", "se3", "mppi")),
+    (["fly", "circle", "--controller", "se3-plain", "--N", "30"], ("--N 30", "se3-plain")),
+    (["fly", "circle", "--controller", "mpc", "--N", "30"], ("--N 30", "mpc", "horizon")),
+    (["fly", "circle", "--controller", "mpc", "--K", "64"], ("--K 64", "mpc")),
+    (["fly", "circle", "--controller", "se3", "--config", "paper"], ("--config paper", "se3")),
+    (["px4", "circle", "--controller", "se3", "--K", "64", "--timeout", "0.1"], ("--K 64", "se3")),
+])
+def test_mppi_options_with_another_controller_are_refused(capsys, argv, words):
+    _one_line_error(capsys, argv, *words)
+
+
+ON_START = 'name = "onstart"\ntrajectory = "pillar_line"\n[[obstacles.sphere]]\ncentre = [-10.0, 0.0, 3.2]\nradius = 0.5\n'
+
+
+@pytest.mark.parametrize("command", [["fly", "pillar_line", "--controller", "se3"], ["obstacles"]])
+def test_a_start_in_collision_exits_2_with_a_reason(tmp_path, capsys, command):
+    scene = tmp_path / "onstart.toml"
+    scene.write_text(ON_START)
+    _one_line_error(capsys, [*command, "--scene", str(scene), "--no-progress"], "starts in collision",
+                    "(-10.000, 0.000, 3.000) m", "onstart", "clearance -0.550 m")
+
+
+def test_timing_cuda_without_a_gpu_exits_2_with_one_line(capsys):
+    from quadmppi.mppi import cuda
+
+    if cuda.unavailable_reason() is None:
+        pytest.skip("CUDA kernels can run here")
+    _one_line_error(capsys, ["timing", "--backend", "cuda", "--K", "64", "--N", "5", "--iterations", "1",
+                             "--no-progress"], "backend='cuda' is not available")
+
+
+def test_fly_json_and_log_carry_the_provenance(tmp_path, capsys):
+    import shlex
+
+    from quadmppi.sim import FlightLog
+
+    js, out = tmp_path / "r.json", tmp_path / "out"
+    argv = ["fly", "circle", "--controller", "se3", "--loops", "1", "--seed", "7", "--fault", "mass+20",
+            "--json", str(js), "--out", str(out), "--no-progress"]
+    assert main(argv) == 0
+    r = json.loads(js.read_text())
+    prov = r["provenance"]
+    assert prov["command_line"] == shlex.join(["quadmppi", *argv])
+    assert prov["seed"] == 7 and prov["fault"] == "mass+20" and prov["controller"]["name"] == "se3"
+    assert prov["plant"]["params"]["vehicle"]["mass"] == pytest.approx(1.2 * 1.21)
+    assert "kp_xy" in prov["controller"]["gains"] and prov["quadmppi_version"]
+    assert FlightLog.load(out / "circle_log.npz").provenance_dict() == prov
+    assert r["over_budget"] is False and r["control_period_s"] == 0.01
+
+
+def test_baseline_through_a_scene_notes_it_ignores_obstacles_and_draws_them(tmp_path, capsys, monkeypatch):
+    import quadmppi.plots as plots
+
+    drawn = []
+    draw = plots._draw_scene
+    monkeypatch.setattr(plots, "_draw_scene", lambda ax, scene, *a, **k: (drawn.append(scene.name), draw(ax, scene, *a, **k)))
+    js, out = tmp_path / "r.json", tmp_path / "out"
+    assert main(["fly", "pillar_line", "--controller", "se3", "--loops", "1", "--scene", "pillar", "--json", str(js),
+                 "--out", str(out), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "se3 ignores obstacles" in err and "'pillar'" in err
+    assert "Warning" not in err  # the library's SceneWarning is said once, as that note
+    r = json.loads(js.read_text())
+    assert r["collisions"] >= 1 and r["provenance"]["scene"]["name"] == "pillar"
+    assert drawn == ["pillar"] and (out / "pillar_line_path.png").exists()
+
+
+def test_fly_over_the_control_period_warns_and_says_so_in_the_json(tmp_path, capsys, monkeypatch):
+    import numpy as np
+
+    import quadmppi.sim as sim
+
+    real = sim.fly
+
+    def slow(*a, **k):  # every iteration took 23 ms (the control period is 10 ms)
+        log = real(*a, **k)
+        return log.replace(compute_time=np.full(len(log), 0.023))
+
+    monkeypatch.setattr(sim, "fly", slow)
+    js = tmp_path / "r.json"
+    assert main(["fly", "circle", "--controller", "se3", "--loops", "1", "--json", str(js), "--no-progress"]) == 0
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "warning" in err and "23.00 ms" in err and "10 ms" in err
+    r = json.loads(js.read_text())
+    assert r["over_budget"] is True and r["control_period_s"] == 0.01
+
+
+# -- issue #12: waypoints flown as given, feasibility, passes ----------------------------------
+
+def _csv(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def test_fly_warns_of_an_infeasible_csv_and_refuses_it_with_strict(tmp_path, capsys):
+    path = _csv(tmp_path, "fast.csv", "t,x,y,z\n0,0,0,2\n0.5,10,0,2\n")  # 10 m in 0.5 s
+    _one_line_error(capsys, ["fly", path, "--strict"], "collective thrust", "--strict")
+    assert main(["fly", path, "--K", "256", "--no-progress"]) in (0, 1)
+    out = capsys.readouterr()
+    assert "cannot fly this reference" in out.err and "collective thrust" in out.err
+    assert "‖v‖max" in out.out and "1 pass" in out.out
+
+
+def test_fly_refuses_degrees_and_misplaced_options(tmp_path, capsys):
+    deg = _csv(tmp_path, "deg.csv", "t,x,y,z,yaw\n0,0,0,1,0\n2,2,0,1,90\n4,2,2,1,180\n")
+    _one_line_error(capsys, ["fly", deg], "radians")
+    timed = _csv(tmp_path, "timed.csv", "t,x,y,z\n0,0,0,1\n2,2,0,1\n")
+    _one_line_error(capsys, ["fly", timed, "--speed", "3"], "--speed", "gives its times")
+    _one_line_error(capsys, ["fly", "circle", "--accel", "3"], "--speed/--accel")
+    _one_line_error(capsys, ["fly", timed, "--loops", "2"], "flown once", "closed path")
+
+
+def test_fly_a_closed_csv_twice_and_an_untimed_one(tmp_path, capsys):
+    square = "".join(f"{x},{y},2\n" for x, y in ((0, 0), (4, 0), (4, 4), (0, 4), (0, 0)))
+    untimed = _csv(tmp_path, "sq.csv", "x,y,z\n" + square)
+    js = tmp_path / "m.json"
+    assert main(["fly", untimed, "--loops", "2", "--speed", "2", "--accel", "2", "--K", "256", "--no-progress",
+                 "--json", str(js)]) == 0
+    out = capsys.readouterr().out
+    assert "2 passes of the waypoints" in out
+    d = json.loads(js.read_text())
+    assert d["provenance"]["trajectory"]["allocation"] == {"speed": 2.0, "accel": 2.0}

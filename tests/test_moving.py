@@ -409,6 +409,7 @@ class _Diagnostics:
         return self.inner.step(t, state, trajectory)
 
 
+@pytest.mark.filterwarnings("ignore::quadmppi.sim.flight.SceneWarning")  # blind on purpose: the warning is tested in test_provenance
 def test_simulator_counts_a_ball_crossing_a_hovering_drone():
     from quadmppi.baselines.se3 import SE3Controller
     from quadmppi.reference.waypoints import WaypointTrajectory
@@ -430,9 +431,11 @@ def test_simulator_counts_a_ball_crossing_a_hovering_drone():
     assert np.isnan(log.ess).all() and np.isnan(log.temperature).all() and log.ess.shape == (200,)
     np.testing.assert_allclose(log2.ess, 100.0 + log2.t)
     np.testing.assert_allclose(log2.temperature, 0.5 * log2.t)
-    # a static scene is checked as before
-    st = fly(SE3Controller(), hover, loops=1, scene=scene.obstacles_at(1.0))
-    assert st.collisions == 1 and st.min_clearance == pytest.approx(-0.55, abs=2e-3)
+    # a static scene is checked as before; a start inside one of its obstacles is refused
+    st = fly(SE3Controller(), hover, loops=1, scene=scene.obstacles_at(0.0))
+    assert st.collisions == 0 and st.min_clearance == pytest.approx(3.0 - 0.55, abs=2e-3)
+    with pytest.raises(ValueError, match="starts in collision"):
+        fly(SE3Controller(), hover, loops=1, scene=scene.obstacles_at(1.0))
 
 
 class _Recorder:
@@ -452,6 +455,7 @@ class _Recorder:
         return self.scene.clearance(points, t)
 
 
+@pytest.mark.filterwarnings("ignore::quadmppi.sim.flight.SceneWarning")  # blind on purpose: the warning is tested in test_provenance
 def test_simulator_asks_at_the_true_time_of_every_plant_step():
     from quadmppi.baselines.se3 import SE3Controller
     from quadmppi.reference.waypoints import WaypointTrajectory
@@ -460,10 +464,12 @@ def test_simulator_asks_at_the_true_time_of_every_plant_step():
     line = WaypointTrajectory([0.0, 0.5], [[0, 0, 3], [1, 0, 3]], name="short")
     rec = _Recorder(Scene(spheres=(Sphere([0.0, -3.0, 3.0], 0.3, motion=VelocityMotion([0.0, 3.0, 0.0])),)))
     log = fly(SE3Controller(), line, loops=1, scene=rec, plant=PlantParams(dt=0.002))
-    assert [c[0] for c in rec.calls] == ["collides", "clearance"]
-    _, pts, t = rec.calls[0]
+    assert [c[0] for c in rec.calls] == ["collides", "collides", "clearance"]  # the start (t = 0), then the path
+    np.testing.assert_allclose(rec.calls[0][1], [[0, 0, 3]], atol=1e-12)
+    np.testing.assert_array_equal(rec.calls[0][2], [0.0])
+    _, pts, t = rec.calls[1]
     np.testing.assert_allclose(t, 0.002 * np.arange(1, 251), rtol=0, atol=1e-12)  # t_k + (i + 1) plant dt
-    np.testing.assert_array_equal(rec.calls[1][2], t)
+    np.testing.assert_array_equal(rec.calls[2][2], t)
     np.testing.assert_allclose(pts[4::5], np.r_[log.state[1:, :3], [pts[-1]]], atol=1e-12)  # period ends: the log
 
 

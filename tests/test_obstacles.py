@@ -138,6 +138,7 @@ def test_field_verdicts_are_sound_and_tight_at_speed(name):
     assert flagged.any() and not flagged.all()
 
 
+@pytest.mark.filterwarnings("ignore::quadmppi.sim.flight.SceneWarning")  # blind on purpose: the warning is tested in test_provenance
 def test_a_controller_blind_to_obstacles_collides(pillar_run):
     scene = qm.scenes.get("pillar")
     log = qm.sim.fly(qm.SE3Controller(VEH), qm.trajectories.get("pillar_line"), loops=1, scene=scene)
@@ -150,6 +151,9 @@ def test_obstacles_command_json(tmp_path, capsys):
                  "--no-progress"]) == 0
     (run,) = json.loads(js.read_text())["runs"]
     assert run["scene"] == "pillar" and run["trajectory"] == "pillar_line" and run["collisions"] == 0
+    prov = json.loads(js.read_text())["provenance"]
+    assert prov["command_line"].startswith("quadmppi obstacles --scene pillar") and prov["config"]["K"] == 8192
+    assert [sc["name"] for sc in prov["scenes"]] == ["pillar"] and len(prov["scenes"][0]["sha256"]) == 64
     assert run["min_clearance_m"] > 0 and run["error_mean_m"] > 0
     assert (tmp_path / "pillar_rollouts.png").exists() and (tmp_path / "pillar_loops.png").exists()
     assert "pillar" in capsys.readouterr().out

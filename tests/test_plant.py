@@ -315,6 +315,7 @@ def test_divergence_guard_stops_run():
     assert log.diverged and len(log) == 1
 
 
+@pytest.mark.filterwarnings("ignore::quadmppi.sim.flight.SceneWarning")  # blind on purpose: the warning is tested in test_provenance
 def test_collisions_counted_with_scene():
     class Floor:  # "obstacle": everything below z = 2.9
         def collides(self, points):

@@ -230,7 +230,9 @@ def test_body_rates_match_quaternion_derivative(tmp_path):
     for traj in all_trajectories(tmp_path):
         t = np.linspace(0.05, min(traj.period, 6.0) - 0.05, 40)
         ref = traj.sample(np.concatenate([t - h, t, t + h]))
-        q = ref.q.reshape(3, -1, 4)
+        q = ref.q.reshape(3, -1, 4).copy()
+        for k in (0, 2):  # q and −q are one attitude: difference the neighbours on q[1]'s side
+            q[k] *= np.sign(np.einsum("ij,ij->i", q[k], q[1]))[:, None]
         dq = (q[2] - q[0]) / (2 * h)
         qc = q[1] * np.array([1, -1, -1, -1])
         w_num = 2 * quat_mul(qc, dq)[:, 1:]  # ω_body = 2 Im(q* ⊗ q̇)

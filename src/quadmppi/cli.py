@@ -8,6 +8,7 @@ from pathlib import Path
 from .experiments.common import CONTROLLERS, TABLE3_CONTROLLERS
 from .experiments.faults import CONTROLLERS as _FAULT_CONTROLLERS
 from .sim.faults import NAMES as _FAULT_NAMES
+from .sim.flight import DIVERGENCE_DISTANCE
 
 CONFIGS = ("default", "paper")
 TRAJECTORIES = ("eight", "slanted_circle", "line", "circle")
@@ -41,16 +42,26 @@ _nonneg_int = _int_at_least(0)
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .provenance import version
+
     p = _Parser(prog="quadmppi", description="MPPI control of agile quadrotors (Minařík et al., IROS 2024).")
+    p.add_argument("--version", action="version", version=f"quadmppi {version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     f = sub.add_parser("fly", help="fly one controller along a trajectory on the simulated plant")
     f.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
     f.add_argument("--controller", default="mppi", choices=CONTROLLERS,
                    help="controller (default mppi; se3 has MRS's integrators, se3-plain not)")
-    f.add_argument("--config", default="default", choices=CONFIGS, help="MPPI configuration: tuned default (with --scene: the obstacle one, K = 8192 and a 1.5 s horizon) or Table II")
-    f.add_argument("--loops", type=_positive_int, default=3, help="loops of the trajectory (default 3)")
-    f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
-    f.add_argument("--N", type=_positive_int, default=None, help="prediction steps (default: the config's)")
+    f.add_argument("--config", default=None, choices=CONFIGS, help="MPPI configuration: tuned default (with --scene: the obstacle one, K = 8192 and a 1.5 s horizon) or Table II; MPPI only")
+    f.add_argument("--loops", type=_positive_int, default=None,
+                   help="loops of the trajectory (default 3; a waypoint CSV: 1 pass, more only for a closed path)")
+    f.add_argument("--speed", type=float, default=None, metavar="M/S",
+                   help="a waypoint CSV without times: the speed its times are allocated for (default 2 m/s)")
+    f.add_argument("--accel", type=float, default=None, metavar="M/S2",
+                   help="a waypoint CSV without times: the acceleration limit of the allocation (default 3 m/s²)")
+    f.add_argument("--strict", action="store_true",
+                   help="refuse a reference the vehicle cannot fly (thrust or rate limits) instead of warning")
+    f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's); MPPI only")
+    f.add_argument("--N", type=_positive_int, default=None, help="prediction steps (default: the config's); MPPI only")
     f.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the controller's noise")
     f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
@@ -118,8 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="vehicle TOML file: the controller's VehicleParams and the thrust map (default Table I, "
                          "linear map with T_max = t_max)")
     px.add_argument("--controller", default="mppi", choices=CONTROLLERS)
-    px.add_argument("--config", default="default", choices=CONFIGS)
-    px.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's)")
+    px.add_argument("--config", default=None, choices=CONFIGS, help="MPPI configuration (default: default); MPPI only")
+    px.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's); MPPI only")
     px.add_argument("--scene", default=None, help="obstacles the controller avoids: a built-in name or a TOML file")
     px.add_argument("--loops", type=_positive_int, default=1, help="loops of the trajectory after the lead-in (default 1)")
     px.add_argument("--lockstep", action="store_true", help="tick on the vehicle's time (quadmppi sitl --lockstep)")
@@ -183,12 +194,56 @@ def _names(allowed):
     return parse
 
 
+_MPPI_OPTIONS = {"K": "rollouts", "N": "prediction steps", "config": "MPPI configuration"}
+
+
+def _mppi_only(args, options: tuple[str, ...]) -> None:
+    """Refuse (ValueError) an MPPI-only option given with another --controller; then give
+    --config its default ("default")."""
+    if args.controller != "mppi":
+        for name in options:
+            value = getattr(args, name)
+            if value is None:
+                continue
+            if name == "N" and args.controller == "mpc":
+                from .baselines.mpc import MPCParams
+
+                why = (f"--controller mpc has its own horizon (MPCParams.horizon = {MPCParams().horizon} steps), not set "
+                       "from the command line")
+            else:
+                why = f"--controller {args.controller} has no {_MPPI_OPTIONS[name]}"
+            raise ValueError(f"--{name} {value}: applies to --controller mppi only; {why} (drop --{name})")
+    if args.config is None:
+        args.config = "default"
+
+
+def _note(text: str, kind: str = "note") -> None:
+    """One line on stderr: ``quadmppi: <kind>: <text>``."""
+    sys.stderr.write(f"quadmppi: {kind}: {text}\n")
+
+
+def _over_budget(p99_ms: float, control_period: float) -> bool:
+    """Whether the iteration time's 99th percentile [ms] exceeds the control period [s]."""
+    import math
+
+    return bool(not math.isnan(p99_ms) and p99_ms > control_period * 1e3)  # NaN (no iteration): not over
+
+
+def _warn_budget(p99_ms: float, control_period: float, hint: str = "") -> None:
+    """The one-line warning of a run whose iteration p99 [ms] exceeds the control period [s]."""
+    _note(f"iteration p99 {p99_ms:.2f} ms exceeds the control period {control_period * 1e3:g} ms "
+          f"({1.0 / control_period:g} Hz): this configuration does not keep up in real time on this machine "
+          f"(the simulation waits for each step, a real vehicle would not){hint}", "warning")
+
+
 def cmd_obstacles(args) -> int:
     from .experiments import obstacles as ob
     from .io import write_json
     from .world import load_scene
 
     scenes = [load_scene(n) for n in (args.scene or ob.SCENES)]  # validate all before flying
+    for sc in scenes:
+        ob.scene_trajectory(sc)  # each names a trajectory that starts clear of its obstacles
     runs = []
     cfg = ob.obstacle_config()
     for sc in scenes:
@@ -211,8 +266,16 @@ def cmd_obstacles(args) -> int:
     if args.out is not None:
         print(f"wrote pictures into {args.out}/")
     if args.json is not None:
-        write_json(args.json, {"runs": [r.as_dict() for r in runs]})
-    return 1 if any(r.collisions or r.diverged for r in runs) else 0
+        from .provenance import run_record, scene_record
+
+        write_json(args.json, {"runs": [r.as_dict() for r in runs], "provenance": run_record(
+            args.seed, loops=args.loops, controller="mppi", config=cfg.replace(seed=args.seed),
+            scenes=[scene_record(sc) for sc in scenes])})
+    bad = [f"{r.scene} ({'diverged' if r.diverged else f'{r.collisions} collisions'})" for r in runs
+           if r.collisions or r.diverged]
+    if bad:
+        _note(f"not flown clear: {', '.join(bad)}", "warning")
+    return 1 if bad else 0
 
 
 def cmd_timing(args) -> int:
@@ -226,6 +289,7 @@ def cmd_timing(args) -> int:
             raise ValueError(f"--threads {args.threads}: at most {numba.config.NUMBA_NUM_THREADS} on this machine")
         numba.set_num_threads(args.threads)
     Ks, Ns = args.K or tm.DEFAULT_K, args.N or tm.DEFAULT_N
+    tm.check_backend(args.backend)  # a one-line reason when CUDA cannot run here
     device = tm.device_name(args.backend)
     results = tm.sweep(Ks, Ns, args.iterations, args.backend, progress=not args.no_progress)
     threads = numba.get_num_threads()
@@ -239,8 +303,14 @@ def cmd_timing(args) -> int:
         tm.plot_sweep(results, args.out / f"timing_{args.backend}.png", device=device)
         print(f"wrote {args.out}/timing_{args.backend}.png")
     if args.json is not None:
+        from .mppi import MPPIConfig
+        from .provenance import run_record
+
         write_json(args.json, {"backend": args.backend, "device": device, "threads": threads,
-                               "results": [dict(r.__dict__) for r in results]})
+                               "results": [dict(r.__dict__) for r in results],
+                               "provenance": run_record(None, backend=args.backend, device=device, threads=threads,
+                                                        iterations=args.iterations, K=list(Ks), N=list(Ns),
+                                                        config=MPPIConfig())})
     return 0
 
 
@@ -262,7 +332,9 @@ def cmd_table3(args) -> int:
         figs = t3.write_figures(logs, args.out)
         print(f"wrote {args.out}/table3.csv and {', '.join(p.name for p in figs)}")
     if args.json is not None:
-        write_json(args.json, {**t3.to_json(rows), "loops": args.loops, "wall_time_s": wall})
+        write_json(args.json, {**t3.to_json(rows), "loops": args.loops, "wall_time_s": wall,
+                               "provenance": _runs_provenance(logs.values(), seed=args.seed, loops=args.loops,
+                                                              trajectories=args.trajectories)})
     return 1 if any(r["results"][c]["diverged"] for r in rows for c in r["results"]) else 0
 
 
@@ -290,8 +362,29 @@ def cmd_faults(args) -> int:
         fx.write_csv(runs, args.out / "faults.csv")
         print(f"wrote {args.out}/faults.png and faults.csv")
     if args.json is not None:
-        write_json(args.json, {**fx.to_json(runs, args.loops, args.seed), "wall_time_s": wall})
+        from .provenance import run_record
+        from .sim import faults as fl
+
+        specs = [fl.resolve(f) for f in (args.faults or fl.NAMES)]
+        write_json(args.json, {**fx.to_json(runs, args.loops, args.seed), "wall_time_s": wall,
+                               "provenance": run_record(args.seed, loops=args.loops, controllers=args.controllers,
+                                                        trajectories=args.trajectories,
+                                                        faults={n: fl.dumps(p) for n, p in specs})})
     return 1 if any(r.diverged for r in runs) else 0
+
+
+def _runs_provenance(logs, seed: int, **extra) -> dict:
+    """The provenance of a set of flights: the command line, versions and seed, with each
+    controller's record (its configuration and vehicle) and the plant, taken from the logs."""
+    from .provenance import run_record
+
+    controllers, plant = {}, None
+    for log in logs:
+        rec = log.provenance_dict()
+        if "controller" in rec:
+            controllers.setdefault(rec["controller"]["name"], rec["controller"])
+            plant = plant or rec.get("plant")
+    return run_record(seed, controllers=controllers, plant=plant, **extra)
 
 
 def _make_controller(args, scene=None, plant=None):
@@ -315,27 +408,88 @@ def _fault(spec: str):
     return faults.resolve(spec)
 
 
-def cmd_fly(args) -> int:
-    from .io import write_json
-    from .reference import load_trajectory
-    from .sim import fly
+def _flown_trajectory(args):
+    """(the trajectory `fly` flies, its loops): a waypoint CSV is one pass by default, and k passes
+    (`WaypointTrajectory.repeated`) only of a closed path; --speed/--accel only for a CSV without times."""
+    import math
 
-    traj = load_trajectory(args.trajectory)
+    from .reference import WaypointTrajectory, load_trajectory
+
+    for name in ("speed", "accel"):
+        v = getattr(args, name)
+        if v is not None and not (math.isfinite(v) and v > 0):
+            raise ValueError(f"--{name} {v}: must be a number > 0")
+    is_csv = str(args.trajectory).lower().endswith(".csv")
+    if is_csv:
+        traj = WaypointTrajectory.from_csv(args.trajectory, speed=args.speed or 2.0, accel=args.accel or 3.0)
+        if traj.allocation is None and (args.speed is not None or args.accel is not None):
+            raise ValueError(f"--speed/--accel: {args.trajectory} gives its times (a t column); they apply only to "
+                             "waypoints without times (header x,y,z[,yaw])")
+        loops = args.loops or 1
+        return traj.repeated(loops), loops
+    if args.speed is not None or args.accel is not None:
+        raise ValueError(f"--speed/--accel: apply only to a waypoint CSV without times, not to {args.trajectory!r}")
+    return load_trajectory(args.trajectory), args.loops or 3
+
+
+def _loops_text(traj, loops: int) -> str:
+    if getattr(traj, "closed", None) is not None:
+        passes = f"{loops} passes" if loops > 1 else "1 pass"
+        return f"{passes} of the waypoints, {traj.period:.2f} s"
+    return f"{loops} × {traj.period:.2f} s"
+
+
+def _feasibility(traj, vehicle, strict: bool):
+    """The reference against the vehicle's thrust and rate limits: one warning line per limit
+    exceeded, or (strict) a refusal naming the first."""
+    from .reference.feasibility import check
+
+    f = check(traj, vehicle)  # one period: the built-ins repeat it, a waypoint path is flown once
+    if f.problems and strict:
+        raise ValueError(f"{f.problems[0]} (--strict: not flown)")
+    for p in f.problems:
+        _note(f"the vehicle cannot fly this reference as given: {p}", kind="warning")
+    return f
+
+
+def cmd_fly(args) -> int:
+    import warnings
+
+    from .io import write_json
+    from .sim import fly
+    from .sim.flight import SceneWarning, check_start
+
+    _mppi_only(args, ("K", "N", "config"))
+    traj, args.loops = _flown_trajectory(args)
     scene = None
     if args.scene is not None:
         from .world import load_scene
 
         scene = load_scene(args.scene)
+        check_start(traj, scene)  # before the controller is built (MPPI compiles and warms up)
     fault, plant = (None, None) if args.fault is None else _fault(args.fault)
+    feasible = _feasibility(traj, plant.vehicle if plant is not None else None, args.strict)
     ctrl = _make_controller(args, scene, plant)
-    log = fly(ctrl, traj, loops=args.loops, seed=args.seed, scene=scene, plant=plant, progress=not args.no_progress)
+    if scene is not None and args.controller != "mppi":
+        _note(f"{args.controller} ignores obstacles: it flies the reference through scene {scene.name!r} and the "
+              "collisions are only counted (--controller mppi avoids them)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)  # said above, in one line
+        log = fly(ctrl, traj, loops=1 if getattr(traj, "closed", None) is not None else args.loops, seed=args.seed,
+                  scene=scene, plant=plant,
+                  progress=not args.no_progress)
+    log = log.with_provenance(fault=fault, config_preset=args.config if ctrl.name == "mppi" else None)
     m = log.metrics()
     it = m["iteration_ms"]
+    over = _over_budget(it["p99"], log.control_period)
     rows = [
         ("trajectory", traj.name),
         ("controller", f"{ctrl.name} ({args.config}, K={ctrl.config.K}, N={ctrl.config.N})" if ctrl.name == "mppi" else ctrl.name),
-        ("loops", f"{args.loops} × {traj.period:.2f} s"),
-        ("error mean ± std", f"{m['error_mean_m']:.3f} ± {m['error_std_m']:.3f} m"),
+        ("loops", _loops_text(traj, args.loops)),
+        ("reference", f"‖v‖max {feasible.max_speed:.2f} m/s, ‖a‖max {feasible.max_accel:.2f} m/s²"
+                      + ("" if feasible.ok else f" (beyond the vehicle: {len(feasible.problems)} limits, see above)")),
+        ("error mean ± std", f"{m['error_mean_m']:.3f} ± {m['error_std_m']:.3f} m (over {log.duration_s:.2f} s "
+                             "of the reference)"),
         ("error max", f"{m['error_max_m']:.3f} m"),
         ("iteration p50 / p99 / max", f"{it['p50']:.2f} / {it['p99']:.2f} / {it['max']:.2f} ms"),
         ("real-time factor", f"{m['realtime_factor']:.1f}×"),
@@ -358,7 +512,7 @@ def cmd_fly(args) -> int:
         from .plots import plot_error, plot_path_3d
 
         args.out.mkdir(parents=True, exist_ok=True)
-        plot_path_3d(log, args.out / f"{traj.name}_path.png")
+        plot_path_3d(log, args.out / f"{traj.name}_path.png", scene=scene)
         plot_error(log, args.out / f"{traj.name}_error.png")
         log.save(args.out / f"{traj.name}_log.npz")
         print(f"wrote {args.out}/{traj.name}_path.png, {traj.name}_error.png, {traj.name}_log.npz")
@@ -375,14 +529,23 @@ def cmd_fly(args) -> int:
                 "error_std_m": m["error_std_m"],
                 "error_max_m": m["error_max_m"],
                 "iteration_ms": {k: it[k] for k in ("p50", "p99", "max")},
+                "control_period_s": log.control_period,
+                "over_budget": over,
                 "realtime_factor": m["realtime_factor"],
                 "diverged": m["diverged"],
                 **({"scene": scene.name, "collisions": m["collisions"], "min_clearance_m": m["min_clearance_m"]}
                    if scene is not None else {}),
                 **({"fault": fault} if fault is not None else {}),
+                "provenance": log.provenance_dict(),
             },
         )
-    return 1 if m["diverged"] else 0
+    if over:
+        _warn_budget(it["p99"], log.control_period, "; lower --K or --N" if ctrl.name == "mppi" else "")
+    if m["diverged"]:
+        _note(f"the run diverged at t = {log.t[-1]:.2f} s (position error > "
+              f"{DIVERGENCE_DISTANCE:g} m or a non-finite state)", "warning")
+        return 1
+    return 0
 
 
 def cmd_sitl(args) -> int:
@@ -443,8 +606,10 @@ def cmd_px4(args) -> int:
     from .bridge import Airframe, BridgeConfig, MavlinkLink, OffboardBridge
     from .experiments.common import make_controller
     from .io import write_json
+    from .provenance import scene_record, sha256_file
     from .reference import load_trajectory
 
+    _mppi_only(args, ("K", "config"))
     traj = load_trajectory(args.trajectory)
     airframe = Airframe.load(args.vehicle) if args.vehicle is not None else Airframe.default()
     scene = None
@@ -460,10 +625,17 @@ def cmd_px4(args) -> int:
                           stale_abort=max(0.5, args.stale_after * 1e-3), connect_timeout=args.timeout)
     ctrl = make_controller(args.controller, vehicle=airframe.vehicle, K=args.K, seed=args.seed, config=args.config,
                            scene=scene)
+    if scene is not None and args.controller != "mppi":
+        _note(f"{args.controller} ignores obstacles: it flies the reference through scene {scene.name!r} "
+              "(--controller mppi avoids them)")
     progress = "px4" if not args.no_progress and sys.stderr.isatty() else False
     with MavlinkLink(args.connect) as link:
         print(f"connecting on {args.connect} …", flush=True)
         log = OffboardBridge(link, airframe, config).fly(ctrl, traj, loops=args.loops, progress=progress)
+    log = log.with_provenance(seed=args.seed, connect=args.connect, scene=scene_record(scene),
+                              vehicle_file=str(args.vehicle) if args.vehicle is not None else None,
+                              vehicle_file_sha256=sha256_file(args.vehicle) if args.vehicle is not None else None,
+                              config_preset=args.config if ctrl.name == "mppi" else None)
     flown = log.since(log.lead_in)
     m = flown.metrics()
     it = log.metrics()["iteration_ms"]
@@ -495,7 +667,7 @@ def cmd_px4(args) -> int:
         from .plots import plot_error, plot_path_3d
 
         args.out.mkdir(parents=True, exist_ok=True)
-        plot_path_3d(log, args.out / f"{traj.name}_px4_path.png")
+        plot_path_3d(log, args.out / f"{traj.name}_px4_path.png", scene=scene)
         plot_error(log, args.out / f"{traj.name}_px4_error.png")
         log.save(args.out / f"{traj.name}_px4_log.npz")
         print(f"wrote {args.out}/{traj.name}_px4_path.png, {traj.name}_px4_error.png, {traj.name}_px4_log.npz")
@@ -506,17 +678,24 @@ def cmd_px4(args) -> int:
             "error_std_m": m["error_std_m"], "error_max_m": m["error_max_m"],
             "iteration_ms": {k: it[k] for k in ("p50", "p99", "max")},
             "deadline_misses": log.metrics()["deadline_misses"], "stale_periods": stale, "periods": len(log),
+            "control_period_s": log.control_period, "over_budget": _over_budget(it["p99"], log.control_period),
+            "provenance": log.provenance_dict(),
         })
+    if _over_budget(it["p99"], log.control_period):
+        _warn_budget(it["p99"], log.control_period, "; lower --K" if ctrl.name == "mppi" else "")
     if log.outcome.startswith("interrupted"):
         return 130
     return 0 if log.outcome == "completed" else 1
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .provenance import command_line
+
     args = build_parser().parse_args(argv)
     try:
-        return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing,
-                "faults": cmd_faults, "sitl": cmd_sitl, "px4": cmd_px4}[args.command](args)
+        with command_line(argv):  # every record made now carries the command line
+            return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing,
+                    "faults": cmd_faults, "sitl": cmd_sitl, "px4": cmd_px4}[args.command](args)
     except (ValueError, OSError) as exc:  # bridge.BridgeError is a ConnectionError
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")

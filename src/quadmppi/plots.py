@@ -20,11 +20,14 @@ def _save(fig, path: str | os.PathLike) -> None:
     plt.close(fig)
 
 
-def plot_path_3d(logs, path: str | os.PathLike, title: str = "") -> None:
-    """Reference (first log's) and the flown paths of one or more FlightLogs, in 3-D."""
+def plot_path_3d(logs, path: str | os.PathLike, title: str = "", scene=None) -> None:
+    """Reference (first log's) and the flown paths of one or more FlightLogs, in 3-D; with a
+    `scene`, its obstacles (`_draw_scene`, moving ones where they are at t = 0)."""
     logs = logs if isinstance(logs, (list, tuple)) else [logs]
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
+    if scene is not None:
+        _draw_scene(ax, scene)
     ref = logs[0].reference[:, :3]
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "b--", lw=1.2, label="reference")
     for log in logs:
@@ -38,7 +41,7 @@ def plot_path_3d(logs, path: str | os.PathLike, title: str = "") -> None:
     ax.set_xlim(mid[0] - half, mid[0] + half)
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.set_zlim(mid[2] - half, mid[2] + half)
-    ax.set_title(title or f"{logs[0].trajectory}")
+    ax.set_title(title or (f"{logs[0].trajectory} through {scene.name}" if scene is not None else f"{logs[0].trajectory}"))
     ax.legend(loc="upper left")
     _save(fig, path)
 

@@ -231,7 +231,8 @@ class OffboardBridge:
             # the stream goes on while the heartbeat catches up (PX4 drops OFFBOARD 0.5 s after the last setpoint)
             if not self._stream(hover, 1.5, until=lambda: self._mode() == (OFFBOARD, 0)):
                 raise BridgeError("the vehicle acknowledged OFFBOARD but its heartbeat does not show it")
-            self._say(f"OFFBOARD: flying {ref.name} ({loops:g} loops, lead-in {ref.lead:.1f} s)")
+            self._say(f"OFFBOARD: flying {ref.name} ({loops:g} loop{'' if loops == 1 else 's'}, "
+                      f"lead-in {ref.lead:.1f} s)")
             if progress:
                 from tqdm import tqdm
 
@@ -323,8 +324,16 @@ class OffboardBridge:
             period=float(trajectory.period), diverged=False, wall_time=time.perf_counter() - wall0, collisions=0,
             control_period=c.period, ess=rows["ess"][:k], temperature=rows["lam"][:k],
             deadline_missed=rows["missed"][:k], estimate_age=rows["age"][:k], lead_in=ref.lead, outcome=outcome,
-            estimated=np.asarray(known, dtype=np.float64),
+            estimated=np.asarray(known, dtype=np.float64), provenance=self._provenance(controller, trajectory, loops),
         )
+
+    def _provenance(self, controller, trajectory, loops: float) -> str:
+        """The flight's provenance record (`quadmppi.provenance`): no plant (a real vehicle); the bridge's
+        settings and the airframe instead."""
+        from ..provenance import dumps, record
+
+        return dumps(record(controller, trajectory, seed=None, loops=loops, bridge=self.config,
+                            airframe=self.airframe))
 
     def _fallback(self, planned, t: float, state) -> Command:
         if callable(planned):

@@ -143,6 +143,19 @@ class ObstacleRun:
         return dict(self.__dict__)
 
 
+def scene_trajectory(scene):
+    """The trajectory a scene is flown along (its field `trajectory`), checked: ValueError when the
+    scene names none or when that trajectory starts in collision (`sim.flight.check_start`)."""
+    import quadmppi as qm
+    from ..sim.flight import check_start
+
+    if not scene.trajectory:
+        raise ValueError(f"scene {scene.name!r}: names no trajectory (field 'trajectory')")
+    traj = qm.trajectories.get(scene.trajectory)
+    check_start(traj, scene)
+    return traj
+
+
 def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str = False, config=None):
     """Fly MPPI through one scene along its trajectory.
 
@@ -153,9 +166,7 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
     from ..world import load_scene
 
     scene = load_scene(name_or_scene) if not isinstance(name_or_scene, qm.Scene) else name_or_scene
-    if not scene.trajectory:
-        raise ValueError(f"scene {scene.name!r}: names no trajectory (field 'trajectory')")
-    traj = qm.trajectories.get(scene.trajectory)
+    traj = scene_trajectory(scene)  # before the controller is built: a clear error, fast
     cfg = (config or obstacle_config()).replace(seed=seed)
     ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
     snap = _Snapshot(ctrl, scene)

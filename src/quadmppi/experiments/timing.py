@@ -44,6 +44,17 @@ def device_name(backend: str) -> str:
     return cpu_name()
 
 
+def check_backend(backend: str) -> None:
+    """ValueError for a backend other than "cpu" and "cuda", and for "cuda" where CUDA kernels cannot
+    run (`mppi.cuda.CudaUnavailable`, naming what is missing: GPU, driver, numba-cuda)."""
+    if backend not in ("cpu", "cuda"):
+        raise ValueError(f"backend = {backend!r}: expected one of cpu, cuda")
+    if backend == "cuda":
+        from ..mppi.cuda import require_cuda
+
+        require_cuda()
+
+
 def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, backend: str = "cpu",
                    trajectory: str = "circle") -> TimingResult:
     """Median, p99 and max of `MPPIController.step` (Alg. 1 lines 3–18) at K rollouts, N steps.
@@ -86,9 +97,11 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarra
 
 
 def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True):
-    """`time_iteration` for every (K, N); a tqdm bar over the grid when `progress`."""
+    """`time_iteration` for every (K, N); a tqdm bar over the grid when `progress`. A backend that
+    cannot run here is a ValueError before the first point (`check_backend`)."""
     from .common import run_each
 
+    check_backend(backend)
     grid = [(K, N) for N in Ns for K in Ks]
     return run_each(grid, lambda kn: time_iteration(kn[0], kn[1], iterations=iterations, backend=backend),
                     progress, desc=f"timing ({backend})", unit="config", label=lambda kn: f"K={kn[0]} N={kn[1]}")

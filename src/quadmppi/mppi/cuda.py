@@ -94,11 +94,16 @@ def unavailable_reason() -> str | None:
             f"numba-cuda with the CUDA libraries, e.g. pip install 'numba-cuda[cu12]'){detail}")
 
 
+class CudaUnavailable(RuntimeError, ValueError):
+    """backend='cuda' asked for where CUDA kernels cannot run. A RuntimeError (as it always was) and
+    a ValueError: the value asked for is not one this machine allows (the CLI: one line, exit 2)."""
+
+
 def require_cuda() -> None:
-    """Raise RuntimeError naming what is missing when CUDA kernels cannot run here."""
+    """Raise CudaUnavailable naming what is missing when CUDA kernels cannot run here."""
     why = unavailable_reason()
     if why is not None:
-        raise RuntimeError(f"backend='cuda' is not available: {why}")
+        raise CudaUnavailable(f"backend='cuda' is not available: {why}")
 
 
 if cuda is not None:

@@ -9,11 +9,13 @@ what the plant knows of its disturbances beside what the controller estimated of
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import sys
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,31 +31,44 @@ DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
 _ARRAYS = ("t", "state", "reference", "command", "compute_time", "plant_force", "thrust_efficiency", "estimate", "ess",
            "temperature", "deadline_missed", "estimate_age", "estimated")
 _SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions", "min_clearance",
-            "control_period", "lead_in", "outcome")
-_OPTIONAL = {"lead_in": 0.0, "outcome": "completed"}  # scalars that logs of older versions lack
+            "control_period", "lead_in", "outcome", "provenance")
+_OPTIONAL = {"lead_in": 0.0, "outcome": "completed", "provenance": "{}"}  # scalars that logs of older versions lack
 
 
 @dataclass(frozen=True, eq=False)
 class FlightLog:
-    """One closed-loop run. Arrays have one row per logged control period.
+    """One closed-loop run. Arrays have one row per logged control period k (n rows).
 
-    Columns: state and reference [px, py, pz, qw, qx, qy, qz, vx, vy, vz, ωx, ωy, ωz] (ENU
-    world, quaternion body→world, rates body FLU); command [F N, ωx, ωy, ωz rad/s];
-    plant_force [fx, fy, fz] N, world: drag on the air-relative velocity + external force in
-    the period's last plant step; thrust_efficiency: steady thrust / commanded (rotors ×
-    battery) in that step;
-    estimate [fx, fy, fz N world, η]: the controller's disturbance estimate after `step`
-    (its extra force at the true velocity and its thrust scale; NaN when it has none);
-    ess: the effective sample size of the period's rollout weights (1/Σw², the controller's
-    `last_ess` after `step`) and temperature: the λ those weights used (`last_lambda`),
+    Columns (index: quantity [unit]):
+    t (n,): t_k = k·control_period [s], the start of period k;
+    state and reference (n, 13): 0–2 position px, py, pz [m] (ENU world), 3–6 quaternion qw, qx,
+    qy, qz (scalar first, body→world), 7–9 velocity vx, vy, vz [m/s] (world), 10–12 body rates
+    ωx, ωy, ωz [rad/s] (body FLU): the true plant state at t_k (a bridge flight: the vehicle's
+    estimate) and the reference state at t_k;
+    command (n, 4): 0 collective thrust F [N], 1–3 desired body rates ωx, ωy, ωz [rad/s], computed
+    at t_k; compute_time (n,): wall time of that `step` [s];
+    plant_force (n, 3): fx, fy, fz [N] (world), drag on the air-relative velocity + external
+    force in the period's last plant step (NaN when unknown);
+    thrust_efficiency (n,): steady thrust / commanded (rotors × battery) in that step [-];
+    estimate (n, 4): 0–2 fx, fy, fz [N] (world), 3 thrust scale η [-]: the controller's
+    disturbance estimate after `step` (its extra force at the true velocity and its thrust
+    scale; NaN when it has none);
+    ess (n,): the effective sample size of the period's rollout weights (1/Σw², the controller's
+    `last_ess` after `step`) and temperature (n,): the λ those weights used (`last_lambda`),
     both NaN for a controller without them (and in logs written before they existed).
-    A flight through the MAVLink bridge (`quadmppi.bridge`) adds: deadline_missed (1 where the
+    A flight through the MAVLink bridge (`quadmppi.bridge`) adds: deadline_missed (n,) (1 where the
     step missed its deadline and the previous plan was sent, 0 where it did not, NaN where no step
-    ran), estimate_age [s] (how old the estimate was when the period began), estimated (1 where the
-    state column is the vehicle's estimate, 0 where none was fresh and the reference stands in),
-    lead_in [s] (the flight from rest before the trajectory, `reference.LeadIn`) and outcome
-    ("completed", "stopped", "interrupted (Ctrl-C)", …). In simulation these are NaN / 0 /
-    "completed".
+    ran), estimate_age (n,) [s] (how old the estimate was when the period began), estimated (n,) (1
+    where the state column is the vehicle's estimate, 0 where none was fresh and the reference
+    stands in), lead_in [s] (the flight from rest before the trajectory, `reference.LeadIn`) and
+    outcome ("completed", "stopped", "interrupted (Ctrl-C)", …). In simulation these are NaN /
+    NaN / NaN / 0 / "completed".
+    Scalars: trajectory and controller names, loops (as asked), period [s] (one loop),
+    diverged, wall_time [s], collisions (entries into an obstacle), min_clearance [m],
+    control_period [s].
+    provenance: how the run was made, one JSON text (`provenance_dict()`; `quadmppi.provenance`):
+    command line, versions, seed, controller and its configuration, vehicle, plant and fault
+    settings, scene name and hash, trajectory name and file hash ("{}" in older logs).
     """
 
     t: np.ndarray  # (n,) s
@@ -80,9 +95,12 @@ class FlightLog:
     estimated: np.ndarray | None = None  # (n,) 1 where the state column is an estimate (bridge flights)
     lead_in: float = 0.0  # s, the flight from rest before the trajectory proper (bridge flights)
     outcome: str = "completed"  # how the run ended
+    provenance: str = "{}"  # JSON: how the run was made (provenance_dict)
 
     def __post_init__(self) -> None:
         n = len(np.asarray(self.t))
+        if not isinstance(self.provenance, str):
+            raise ValueError(f"provenance = {self.provenance!r}: must be a JSON text (str)")
         for name, shape in (("plant_force", (n, 3)), ("thrust_efficiency", (n,)), ("estimate", (n, 4)), ("ess", (n,)),
                             ("temperature", (n,)), ("deadline_missed", (n,)), ("estimate_age", (n,)),
                             ("estimated", (n,))):
@@ -101,6 +119,16 @@ class FlightLog:
 
     def __len__(self) -> int:
         return len(self.t)
+
+    def provenance_dict(self) -> dict:
+        """The provenance record (`quadmppi.provenance.record`) as a dict ({} for an older log)."""
+        return json.loads(self.provenance) if self.provenance else {}
+
+    def with_provenance(self, **entries) -> "FlightLog":
+        """A copy whose provenance has these entries added (or replaced), e.g. ``fault="mass+20"``."""
+        from ..provenance import dumps
+
+        return dataclasses.replace(self, provenance=dumps({**self.provenance_dict(), **entries}))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, FlightLog):
@@ -197,6 +225,59 @@ def _scalar(value) -> float:
         return math.nan
 
 
+class SceneWarning(UserWarning):
+    """`fly` was given a scene that its controller does not know: it will not avoid those obstacles."""
+
+
+def _same_scene(a, b) -> bool:
+    """The same object, or scenes with the same content (equal `to_toml` text)."""
+    if a is b:
+        return True
+    ta, tb = getattr(a, "to_toml", None), getattr(b, "to_toml", None)
+    return callable(ta) and callable(tb) and ta() == tb()
+
+
+def scene_unknown(controller, scene) -> str | None:
+    """Why `controller` will not avoid the obstacles of `scene`, or None when it knows that scene
+    (its `.scene` is the same scene) or there is nothing to avoid."""
+    if scene is None or getattr(scene, "is_empty", False):
+        return None
+    name = getattr(controller, "name", type(controller).__name__)
+    where = f"the obstacles of scene {getattr(scene, 'name', 'scene')!r}"
+    if not hasattr(controller, "scene"):
+        return (f"controller {name!r} takes no scene: it will not avoid {where} (collisions are counted all the "
+                "same; MPPIController(..., scene=scene) avoids them)")
+    known = controller.scene
+    if known is None:
+        return (f"controller {name!r} was built without a scene: it will not avoid {where}; pass scene= to the "
+                "controller as well")
+    if not _same_scene(known, scene):
+        return (f"controller {name!r} avoids scene {getattr(known, 'name', 'scene')!r}, not {where} flown through; "
+                "pass the same scene= to the controller and to fly")
+    return None
+
+
+def check_start(trajectory, scene, mass: float | None = None) -> None:
+    """Raise ValueError when the vehicle, a ball of the scene's vehicle radius at the trajectory's
+    start (its reference at t = 0), touches an obstacle of `scene` (moving ones where they are at 0)."""
+    collides = getattr(scene, "collides", None)
+    if not callable(collides):
+        return
+    ref = trajectory.sample(np.zeros(1), **({} if mass is None else {"mass": mass}))
+    p = np.asarray(ref.state, dtype=np.float64)[:1, 0:3]
+    kw = {"t": np.zeros(1)} if getattr(scene, "has_moving", False) else {}
+    if not bool(np.asarray(collides(p, **kw)).reshape(-1)[0]):
+        return
+    clearance = getattr(scene, "clearance", None)
+    c = float(np.asarray(clearance(p, **kw)).reshape(-1)[0]) if callable(clearance) else math.nan
+    x, y, z = (float(v) for v in p[0])
+    raise ValueError(
+        f"trajectory {getattr(trajectory, 'name', 'trajectory')!r} starts in collision: at ({x:.3f}, {y:.3f}, {z:.3f}) m "
+        f"the vehicle (a ball of radius {getattr(scene, 'vehicle_radius', math.nan):g} m) is inside an obstacle of "
+        f"scene {getattr(scene, 'name', 'scene')!r} (clearance {c:.3f} m); move the obstacle or the "
+        "trajectory")
+
+
 def _make_plant(plant) -> Plant:
     if plant is None:
         return Plant(PlantParams())
@@ -224,14 +305,32 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     The run stops early, marked `diverged`, when the state turns non-finite or the
     position error exceeds 25 m. `seed` seeds the estimate's white noise, the plant's
     turbulence and the estimator's coloured noise and bias.
+    A start in collision (the vehicle ball at the reference's t = 0 inside an obstacle) is a
+    ValueError (`check_start`); a scene the controller does not know (SE(3), MPC, or an MPPI
+    controller built without it or with another) gives a `SceneWarning`: the controller will not
+    avoid those obstacles. The log's `provenance` records how the run was made
+    (`quadmppi.provenance.record`: controller and its configuration, seed, scene, plant, trajectory).
     """
     if not (isinstance(loops, (int, float)) and math.isfinite(loops) and loops > 0):
         raise ValueError(f"loops = {loops!r}: must be a finite number > 0")
+    if getattr(trajectory, "closed", None) is not None and loops > 1:  # waypoints: one pass, no hover padding
+        raise ValueError(f"loops = {loops!r}: {getattr(trajectory, 'name', 'the waypoint path')} is one pass "
+                         "(after it the reference hovers, which is not tracking); fly trajectory.repeated(k) for "
+                         "k passes of a closed path")
     if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
         raise ValueError(f"control_period = {control_period!r}: must be a finite number > 0 s")
     wall0 = time.perf_counter()
     pl = _make_plant(plant)
     veh = pl.params.vehicle
+    if scene is not None:
+        check_start(trajectory, scene, mass=veh.mass)
+        why = scene_unknown(controller, scene)
+        if why is not None:
+            warnings.warn(why, SceneWarning, stacklevel=2)
+    from ..provenance import dumps, record
+
+    provenance = dumps(record(controller, trajectory, seed=seed, scene=scene, plant=pl.params, loops=loops,
+                              control_period=float(control_period)))
     period = float(trajectory.period)
     n = max(1, int(round(loops * period / control_period)))
     times = np.arange(n + 1) * control_period
@@ -332,4 +431,5 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
         estimate=estimate[:count],
         ess=ess[:count],
         temperature=temperature[:count],
+        provenance=provenance,
     )
