@@ -333,3 +333,18 @@ def test_fly_a_closed_csv_twice_and_an_untimed_one(tmp_path, capsys):
     assert "2 passes of the waypoints" in out
     d = json.loads(js.read_text())
     assert d["provenance"]["trajectory"]["allocation"] == {"speed": 2.0, "accel": 2.0}
+
+
+def test_a_slow_controller_build_says_it_is_compiling(capsys):
+    import time as _time
+
+    from quadmppi import cli
+
+    with cli._CompilingNote(delay=0.1):
+        _time.sleep(0.4)  # a slow build (a cold Numba cache)
+    err = capsys.readouterr().err
+    assert err.count("compiling the kernels") == 1 and len(err.strip().splitlines()) == 1
+    with cli._CompilingNote(delay=0.1):
+        pass  # a fast build says nothing
+    _time.sleep(0.3)
+    assert capsys.readouterr().err == ""

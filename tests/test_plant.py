@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -354,7 +355,12 @@ def test_flightlog_save_is_atomic(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == ["run.npz"] and path.read_bytes() == before
 
 
-def test_fly_progress_bar_on_stderr(capsys):
+def test_fly_progress_bar_on_stderr_only_when_it_is_a_terminal(capsys, monkeypatch):
+    fly(ConstController(), LineRef(period=0.2), progress=True)
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == ""  # captured stderr is no terminal: no \r frames in logs
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
     fly(ConstController(), LineRef(period=0.2), progress=True)
     captured = capsys.readouterr()
     assert captured.out == "" and "20/20" in captured.err
+

@@ -183,3 +183,22 @@ def test_cuda_backend_without_a_gpu_is_a_value_error():
     timing.check_backend("cpu")
     with pytest.raises(ValueError, match="backend = 'gpu'"):
         timing.check_backend("gpu")
+
+
+def test_log_exports_to_csv_whole_with_its_provenance(tmp_path):
+    import numpy as np
+
+    import quadmppi as qm
+
+    traj = qm.reference.WaypointTrajectory([0.0, 1.0], [[0, 0, 2], [1, 0, 2]])
+    log = qm.sim.fly(qm.SE3Controller(qm.VehicleParams.paper_sim()), traj, loops=1, seed=3)
+    path = log.to_csv(tmp_path / "log.csv")
+    lines = path.read_text().splitlines()
+    assert lines[0].startswith("# quadmppi flight log") and lines[1].startswith("# provenance: {")
+    header = lines[2].split(",")
+    data = np.loadtxt(path, delimiter=",", comments="#", skiprows=3)
+    assert data.shape == (len(log), len(header)) == (100, 1 + 13 + 13 + 4 + 1 + 4)
+    assert np.allclose(data[:, 0], log.t) and np.allclose(data[:, 1:14], log.state, rtol=1e-8, atol=1e-9)
+    assert np.allclose(data[:, 27:31], log.command, rtol=1e-8, atol=1e-9)
+    assert header[0] == "t [s]" and header[27] == "cmd_thrust [N]"
+    assert [p.name for p in tmp_path.iterdir()] == ["log.csv"]  # no temporary file left

@@ -65,6 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the controller's noise")
     f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
+    f.add_argument("--csv", type=Path, default=None, help="write the log's per-period arrays as CSV here")
     f.add_argument("--scene", default=None, help="obstacles: a built-in scene name or a scene TOML file")
     f.add_argument("--fault", default=None, metavar="NAME|FILE",
                    help="fly a plant the model gets wrong: a preset (" + ", ".join(_FAULT_NAMES) + ") or a fault TOML file")
@@ -387,6 +388,26 @@ def _runs_provenance(logs, seed: int, **extra) -> dict:
     return run_record(seed, controllers=controllers, plant=plant, **extra)
 
 
+class _CompilingNote:
+    """Says once, on stderr, that kernels are compiling when building a controller takes over 2 s
+    (the first run on a machine: Numba caches them for the next)."""
+
+    def __init__(self, delay: float = 2.0) -> None:
+        self.delay = delay
+
+    def __enter__(self):
+        import threading
+
+        self._timer = threading.Timer(self.delay, _note, ("compiling the kernels (the first run only: they are cached "
+                                                   "for the next) …",))
+        self._timer.daemon = True
+        self._timer.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._timer.cancel()
+
+
 def _make_controller(args, scene=None, plant=None):
     """The controller of `fly`; MPPI is told the plant's command delay and estimate latency
     (what a user measures once), as the fault suite does."""
@@ -469,7 +490,8 @@ def cmd_fly(args) -> int:
         check_start(traj, scene)  # before the controller is built (MPPI compiles and warms up)
     fault, plant = (None, None) if args.fault is None else _fault(args.fault)
     feasible = _feasibility(traj, plant.vehicle if plant is not None else None, args.strict)
-    ctrl = _make_controller(args, scene, plant)
+    with _CompilingNote():
+        ctrl = _make_controller(args, scene, plant)
     if scene is not None and args.controller != "mppi":
         _note(f"{args.controller} ignores obstacles: it flies the reference through scene {scene.name!r} and the "
               "collisions are only counted (--controller mppi avoids them)")
@@ -516,6 +538,9 @@ def cmd_fly(args) -> int:
         plot_error(log, args.out / f"{traj.name}_error.png")
         log.save(args.out / f"{traj.name}_log.npz")
         print(f"wrote {args.out}/{traj.name}_path.png, {traj.name}_error.png, {traj.name}_log.npz")
+    if args.csv is not None:
+        log.to_csv(args.csv)
+        print(f"wrote {args.csv}")
     if args.json is not None:
         write_json(
             args.json,
@@ -623,8 +648,9 @@ def cmd_px4(args) -> int:
         raise ValueError(f"--timeout {args.timeout}: must be a number > 0 s")
     config = BridgeConfig(lockstep=args.lockstep, hand_back=args.hand_back, stale_after=args.stale_after * 1e-3,
                           stale_abort=max(0.5, args.stale_after * 1e-3), connect_timeout=args.timeout)
-    ctrl = make_controller(args.controller, vehicle=airframe.vehicle, K=args.K, seed=args.seed, config=args.config,
-                           scene=scene)
+    with _CompilingNote():
+        ctrl = make_controller(args.controller, vehicle=airframe.vehicle, K=args.K, seed=args.seed,
+                               config=args.config, scene=scene)
     if scene is not None and args.controller != "mppi":
         _note(f"{args.controller} ignores obstacles: it flies the reference through scene {scene.name!r} "
               "(--controller mppi avoids them)")

@@ -1,5 +1,6 @@
-"""Figures: flown path against the reference, tracking error over time, scenes (and a GIF
-of a flight among moving obstacles: `animate_scene`)."""
+"""Figures: flown path against the reference (a 3-D view and a top view), tracking error per
+axis and its norm over time with the effective sample size per iteration, scenes and rollouts
+(and a GIF of a flight among moving obstacles: `animate_scene`)."""
 from __future__ import annotations
 
 import math
@@ -20,44 +21,109 @@ def _save(fig, path: str | os.PathLike) -> None:
     plt.close(fig)
 
 
+def _as_list(logs) -> list:
+    return list(logs) if isinstance(logs, (list, tuple)) else [logs]
+
+
+def _log_colour(i: int) -> str:
+    """Colour of the i-th flown path: C1, C2, … (C0 is too close to the blue reference)."""
+    return f"C{i + 1}"
+
+
+def _max_error(log) -> tuple[int, float]:
+    """Index and size [m] of the largest position error of a log (−1, nan when empty)."""
+    e = np.linalg.norm(log.state[:, :3] - log.reference[:, :3], axis=1)
+    if not len(e) or not np.isfinite(e).any():
+        return -1, float("nan")
+    k = int(np.nanargmax(e))
+    return k, float(e[k])
+
+
 def plot_path_3d(logs, path: str | os.PathLike, title: str = "", scene=None) -> None:
-    """Reference (first log's) and the flown paths of one or more FlightLogs, in 3-D; with a
-    `scene`, its obstacles (`_draw_scene`, moving ones where they are at t = 0)."""
-    logs = logs if isinstance(logs, (list, tuple)) else [logs]
-    fig = plt.figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
+    """Reference (first log's) and the flown paths of one or more FlightLogs: a 3-D view (left)
+    and a top view x–y with equal axes (right, `_draw_scene_top`), so that an error the equal-axis
+    3-D view hides shows; each log's largest position error marked in both (reference point to
+    flown point). With a `scene`, its obstacles in both views (`_draw_scene`; moving ones where
+    they are at t = 0)."""
+    logs = _as_list(logs)
+    fig = plt.figure(figsize=(13, 6))
+    ax = fig.add_subplot(1, 2, 1, projection="3d", label="3d view")
     if scene is not None:
         _draw_scene(ax, scene)
     ref = logs[0].reference[:, :3]
     ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "b--", lw=1.2, label="reference")
-    for log in logs:
+    for i, log in enumerate(logs):
         p = log.state[:, :3]
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], lw=1.0, label=f"{log.controller}")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
-    lo, hi = ref.min(axis=0), ref.max(axis=0)
-    mid, half = (lo + hi) / 2, max((hi - lo).max() / 2, 1.0)
-    ax.set_xlim(mid[0] - half, mid[0] + half)
-    ax.set_ylim(mid[1] - half, mid[1] + half)
-    ax.set_zlim(mid[2] - half, mid[2] + half)
-    ax.set_title(title or (f"{logs[0].trajectory} through {scene.name}" if scene is not None else f"{logs[0].trajectory}"))
-    ax.legend(loc="upper left")
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=_log_colour(i), lw=1.0, label=f"{log.controller}")
+        k, e = _max_error(log)
+        if k >= 0:
+            seg = np.array([log.reference[k, :3], p[k]])
+            ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], color="k", lw=1.5)
+            ax.scatter([p[k, 0]], [p[k, 1]], [p[k, 2]], color=_log_colour(i), edgecolor="k", s=30, zorder=5)
+    pts = [ref] + [log.state[:, :3] for log in logs]
+    _equal_box(ax, np.vstack([q[np.isfinite(q).all(axis=1)] for q in pts]))
+    name = f"{logs[0].trajectory}" + (f" through {scene.name}" if scene is not None else "")
+    ax.set_title(title or name)
+    ax.legend(loc="upper left", fontsize=8)
+
+    top = fig.add_subplot(1, 2, 2, label="top view")
+    if scene is not None:
+        _draw_scene_top(top, scene)
+    top.plot(ref[:, 0], ref[:, 1], "b--", lw=1.2, label="reference")
+    for i, log in enumerate(logs):
+        p = log.state[:, :3]
+        top.plot(p[:, 0], p[:, 1], color=_log_colour(i), lw=1.0, label=f"{log.controller}", gid="flown")
+        k, e = _max_error(log)
+        if k >= 0:
+            top.plot([log.reference[k, 0], p[k, 0]], [log.reference[k, 1], p[k, 1]], color="k", lw=1.5)
+            top.plot([p[k, 0]], [p[k, 1]], "o", color=_log_colour(i), mec="k", ms=6,
+                     label=f"{log.controller}: max error {e:.2f} m at t = {log.t[k]:.2f} s")
+    top.set_aspect("equal", adjustable="datalim")
+    top.set_xlabel("x [m]")
+    top.set_ylabel("y [m]")
+    top.grid(alpha=0.3)
+    top.set_title("top view (x–y)")
+    top.legend(loc="best", fontsize=8)
     _save(fig, path)
 
 
 def plot_error(logs, path: str | os.PathLike, title: str = "") -> None:
-    """Position error ‖p − p_ref‖ over time, with its mean."""
-    logs = logs if isinstance(logs, (list, tuple)) else [logs]
-    fig, ax = plt.subplots(figsize=(8, 3.5))
-    for log in logs:
-        e = np.linalg.norm(log.state[:, :3] - log.reference[:, :3], axis=1)
-        ax.plot(log.t, e, lw=1.0, label=f"{log.controller}: mean {e.mean():.3f} m")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("position error [m]")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title(title or f"{logs[0].trajectory}")
+    """Position error p − p_ref of one or more FlightLogs against time: one panel per axis
+    (e_x, e_y, e_z [m], each on its own scale), then ‖e‖ with its mean and max, then — where a
+    log has it (MPPI; NaN for the baselines) — the effective sample size 1/Σw² of each
+    iteration's rollout weights (`FlightLog.ess`, log scale)."""
+    logs = _as_list(logs)
+    with_ess = [log for log in logs if log.ess is not None and np.isfinite(log.ess).any()]
+    rows = 4 + bool(with_ess)
+    fig, axes = plt.subplots(rows, 1, figsize=(8, 1.55 * rows + 0.8), sharex=True)
+    for ax, lab in zip(axes, ("ex", "ey", "ez", "norm", "ess")):
+        ax.set_label(lab)
+        ax.grid(alpha=0.3)
+    for i, log in enumerate(logs):
+        col = _log_colour(i)
+        e = log.state[:, :3] - log.reference[:, :3]
+        for j, name in enumerate("xyz"):
+            big = float(np.nanmax(np.abs(e[:, j]))) if len(e) else float("nan")
+            axes[j].plot(log.t, e[:, j], color=col, lw=1.0, gid=f"e{name}", label=f"{log.controller}: max |e_{name}| {big:.3f} m")
+        n = np.linalg.norm(e, axis=1)
+        mean = float(np.nanmean(n)) if len(n) else float("nan")
+        big = float(np.nanmax(n)) if len(n) else float("nan")
+        axes[3].plot(log.t, n, color=col, lw=1.0, gid="norm", label=f"{log.controller}: mean {mean:.3f} m, max {big:.3f} m")
+        axes[3].axhline(mean, color=col, lw=0.8, ls=":")
+        if with_ess and log.ess is not None and np.isfinite(log.ess).any():
+            med = float(np.nanmedian(log.ess))
+            axes[4].plot(log.t, log.ess, color=col, lw=0.8, gid="ess", label=f"{log.controller}: median {med:.1f}")
+    for j, name in enumerate("xyz"):
+        axes[j].axhline(0.0, color="k", lw=0.6)
+        axes[j].set_ylabel(f"e_{name} [m]")
+    axes[3].set_ylabel("‖e‖ [m]")
+    if with_ess:
+        axes[4].set_ylabel("ESS")
+        axes[4].set_yscale("log")
+    for ax in axes:
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    axes[0].set_title(title or f"{logs[0].trajectory}: position error p − p_ref")
     _save(fig, path)
 
 
@@ -136,6 +202,9 @@ def plot_rollouts(scene, log, rollouts, costs, c_obs: float, path, title: str = 
             ax.plot(r[:, 0], r[:, 1], r[:, 2], color=cmap((v - c.min()) / span), lw=0.6, alpha=0.8)
     for r in rollouts[hit]:
         ax.plot(r[:, 0], r[:, 1], r[:, 2], color="red", lw=0.6, alpha=0.6)
+    if len(rollouts):  # every rollout starts where the planner put the drone at this iteration
+        x0 = rollouts[0, 0]
+        ax.scatter([x0[0]], [x0[1]], [x0[2]], color="k", s=25, zorder=6, label="drone at this iteration")
     ax.plot([], [], color="green", lw=0.8, label="rollouts (cheap → dear)")
     ax.plot([], [], color="red", lw=0.8, label=f"colliding rollouts ({int(hit.sum())})")
     if guide_path is not None and len(guide_path):
@@ -230,6 +299,27 @@ def _footprints(scene) -> list[np.ndarray]:
     return out
 
 
+def _draw_scene_top(ax, scene, alpha: float = 0.45, t: float | None = None) -> None:
+    """Obstacles of a Scene seen from above on a 2-D axis (x–y): cylinders and spheres as discs,
+    boxes and wall pieces as their footprints, voxels as their occupied columns; moving obstacles
+    where they are at time t [s] (default 0)."""
+    from matplotlib.patches import Circle, Polygon
+
+    if getattr(scene, "has_moving", False):
+        scene = scene.obstacles_at(0.0 if t is None else t)
+    for c in scene.cylinders:
+        ax.add_patch(Circle(c.centre[:2], c.radius, color="0.35", alpha=alpha, lw=0))
+    for s in scene.spheres:
+        ax.add_patch(Circle(s.centre[:2], s.radius, color="0.35", alpha=alpha, lw=0))
+    for poly in _footprints(scene):
+        ax.add_patch(Polygon(poly, closed=True, color="0.35", alpha=alpha, lw=0))
+    if scene.grid is not None and scene.grid.occupancy.any():
+        g = scene.grid
+        xy = np.unique(g.cells()[:, :2], axis=0)
+        ctr = g.origin[:2] + (xy + 0.5) * g.resolution
+        ax.scatter(ctr[:, 0], ctr[:, 1], s=3, c="0.35", marker="s")
+
+
 def animate_scene(scene, log, path, t0: float | None = None, t1: float | None = None, fps: float = 20,
                   view: str = "top", dpi: int = 72) -> None:
     """A GIF of one pass of a flight: the obstacles at each frame's time (moving ones moved,
@@ -239,7 +329,7 @@ def animate_scene(scene, log, path, t0: float | None = None, t1: float | None = 
     one trajectory period later, or the log's end); view "top" (x-y) or "3d"; ~200-300 kB
     for 4 s at 20 fps and the default dpi. Written whole (temporary file, then rename)."""
     from matplotlib.animation import FuncAnimation, PillowWriter
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.patches import Circle
 
     from .world.scene import Cylinder, Sphere
 
@@ -280,17 +370,7 @@ def animate_scene(scene, log, path, t0: float | None = None, t1: float | None = 
     fig = plt.figure(figsize=(6.4, 4.8) if view == "top" else (6.0, 5.0))
     if view == "top":
         ax = fig.add_subplot()
-        for c in static.cylinders:
-            ax.add_patch(Circle(c.centre, c.radius, color="0.35", alpha=0.6, lw=0))
-        for s in static.spheres:
-            ax.add_patch(Circle(s.centre[:2], s.radius, color="0.35", alpha=0.6, lw=0))
-        for poly in _footprints(static):
-            ax.add_patch(Polygon(poly, closed=True, color="0.35", alpha=0.6, lw=0))
-        if static.grid is not None and static.grid.occupancy.any():
-            g = static.grid
-            xy = np.unique(g.cells()[:, :2], axis=0)
-            ctr = g.origin[:2] + (xy + 0.5) * g.resolution
-            ax.scatter(ctr[:, 0], ctr[:, 1], s=3, c="0.35", marker="s")
+        _draw_scene_top(ax, static, alpha=0.6)
         discs = [ax.add_patch(Circle(o.centre[:2], o.radius, color="tab:red", alpha=0.75, lw=0)) for o in snap[0]]
         ax.plot(ref[:, 0], ref[:, 1], "b--", lw=1.0, label="reference")
         (line,) = ax.plot([], [], color="tab:orange", lw=1.4, label="flown")

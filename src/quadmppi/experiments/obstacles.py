@@ -72,14 +72,25 @@ def longest_off(log, threshold: float = 1.0) -> float:
 
 
 class _Snapshot:
-    """Wraps an MPPI controller; keeps a sample of the rollouts of the first iteration at which
-    the drone comes within `distance` of an obstacle (for the Fig. 1 / Fig. 9 picture)."""
+    """Wraps an MPPI controller; keeps a sample of the rollouts of the iteration of least
+    clearance to an obstacle (closest approach, for the Fig. 1 / Fig. 9 picture), or none when
+    the drone never comes within `distance` of one.
 
-    def __init__(self, ctrl, scene, distance: float = 2.0, count: int = 120) -> None:
-        self.ctrl, self.scene, self.distance, self.count = ctrl, scene, distance, count
+    Each iteration costs one clearance query of the state the controller was given (kept in
+    `clearance`); the rollouts are captured only when that clearance is within `margin` of the
+    least so far (captures that fall out of that band are dropped: with margin 0, only the
+    best so far). `pick(log)` then takes the capture at the iteration of least clearance of the
+    log's (true) path; margin > 0 keeps that one among the captures where the controller's
+    estimate is off the true state by less than margin / 2 (`run_scene`'s plant has exact
+    estimates: margin 0)."""
+
+    def __init__(self, ctrl, scene, distance: float = 2.0, count: int = 120, margin: float = 0.0) -> None:
+        self.ctrl, self.scene, self.distance, self.count, self.margin = ctrl, scene, distance, count, margin
         self.name = ctrl.name
-        self.taken = None  # (t, paths, costs, guide rollouts, repaired reference over the horizon)
         self.step_times: list[float] = []  # [s] of the wrapped controller's step, each iteration
+        self.clearance: list[float] = []  # [m] of the state given to step, each iteration
+        self._best = np.inf
+        self._captures: dict[int, tuple] = {}  # iteration -> (clearance, snapshot tuple)
 
     def reset(self, state, t=0.0):
         self.ctrl.reset(state, t)
@@ -104,23 +115,47 @@ class _Snapshot:
     def last_lambda(self):
         return self.ctrl.last_lambda
 
+    def _capture(self, t) -> tuple:
+        """(t, paths, costs, guide rollouts, repaired reference over the horizon) of the last step."""
+        from ..mppi.inspect import guide_rollouts, last_rollouts
+
+        paths, costs = last_rollouts(self.ctrl, self.count)
+        svc = self.ctrl.guide_service
+        guide = None
+        if svc is not None:
+            times = self.ctrl.state.t + np.linspace(0.0, self.ctrl.config.horizon, 31)
+            guide = svc.trajectory().sample(times).p
+        return (t, paths, costs, guide_rollouts(self.ctrl), guide)
+
     def step(self, t, state, trajectory):
         t0 = time.perf_counter()
         cmd = self.ctrl.step(t, state, trajectory)
         self.step_times.append(time.perf_counter() - t0)  # the controller's own time, not the picture's
-        if self.taken is None and float(self.scene.clearance(state[None, :3], t=t)[0]) < self.distance:
-            from ..mppi.inspect import last_rollouts
-
-            from ..mppi.inspect import guide_rollouts
-
-            paths, costs = last_rollouts(self.ctrl, self.count)
-            svc = self.ctrl.guide_service
-            guide = None
-            if svc is not None:
-                times = self.ctrl.state.t + np.linspace(0.0, self.ctrl.config.horizon, 31)
-                guide = svc.trajectory().sample(times).p
-            self.taken = (t, paths, costs, guide_rollouts(self.ctrl), guide)
+        c = float(self.scene.clearance(state[None, :3], t=t)[0])
+        self.clearance.append(c)
+        if c < self.distance and c <= self._best + self.margin:
+            if c < self._best:
+                self._best = c
+                self._captures = {k: v for k, v in self._captures.items() if v[0] <= c + self.margin}
+            self._captures[len(self.clearance) - 1] = (c, self._capture(t))
         return cmd
+
+    def pick(self, log=None):
+        """The snapshot tuple at the iteration of least clearance of `log`'s path (moving obstacles
+        at the log's times), or, without a log or where that iteration was not captured, the
+        capture of least clearance of the controller's states; None without captures."""
+        if not self._captures:
+            return None
+        if log is not None and len(log.t):
+            k = int(np.argmin(self.scene.clearance(log.state[:, :3], t=log.t)))
+            if k in self._captures:
+                return self._captures[k][1]
+        return min(self._captures.items(), key=lambda kv: (kv[1][0], kv[0]))[1][1]
+
+    @property
+    def taken(self):
+        """The capture of least clearance of the controller's states (`pick()`), or None."""
+        return self.pick()
 
 
 @dataclass(frozen=True)
@@ -160,7 +195,9 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
     """Fly MPPI through one scene along its trajectory.
 
     Returns (ObstacleRun, FlightLog, snapshot) with snapshot = (t, rollout paths, costs, guide
-    rollouts, repaired reference) of the first iteration near an obstacle, or None.
+    rollouts, repaired reference) of the iteration of least clearance of the flown path (the
+    closest approach to an obstacle, `_Snapshot`), or None when the drone never came within 2 m
+    of one.
     """
     import quadmppi as qm
     from ..world import load_scene
@@ -188,27 +225,35 @@ def run_scene(name_or_scene, loops: float, seed: int = 0, progress: bool | str =
         longest_lag_s=longest_lag(log), longest_off_s=longest_off(log), iteration_p99_ms=m["iteration_ms"]["p99"], diverged=m["diverged"],
         ess_median=float(np.nanmedian(log.ess)) if np.isfinite(log.ess).any() else float("nan"), detours=detours,
     )
-    return run, log, snap.taken
+    return run, log, snap.pick(log)
 
 
 def write_figures(scene, log, snapshot, c_obs: float, out) -> list:
-    """Fig. 9-style rollouts picture (if a snapshot was taken; with the guide rollouts and the
-    global guide's path), the Fig. 10-style loops view and, for a scene with moving obstacles,
-    a GIF of the first pass."""
+    """Fig. 9-style rollouts picture at the closest approach to an obstacle (if a snapshot was
+    taken, `run_scene`; with the guide rollouts and the global guide's path), the Fig. 10-style
+    loops view, the position error per axis with the effective sample size per iteration
+    (`plots.plot_error`) and, for a scene with moving obstacles, a GIF of the first pass."""
     from pathlib import Path
 
-    from ..plots import plot_rollouts, plot_scene_loops
+    from ..plots import plot_error, plot_rollouts, plot_scene_loops
 
     out = Path(out)
     paths = []
     if snapshot is not None:
         t, roll, costs, guides, guide_path = snapshot
+        k = int(np.argmin(np.abs(log.t - t))) if len(log.t) else -1
+        near = (f", clearance {float(scene.clearance(log.state[k:k + 1, :3], t=log.t[k:k + 1])[0]):.2f} m"
+                if k >= 0 else "")
         p = out / f"{scene.name}_rollouts.png"
-        plot_rollouts(scene, log, roll, costs, c_obs, p, title=f"{scene.name}: rollouts at t = {t:.2f} s",
+        plot_rollouts(scene, log, roll, costs, c_obs, p,
+                      title=f"{scene.name}: rollouts at the closest approach, t = {t:.2f} s{near}",
                       t=t if scene.has_moving else None, guides=guides, guide_path=guide_path)
         paths.append(p)
     p = out / f"{scene.name}_loops.png"
     plot_scene_loops(scene, log, p)
+    paths.append(p)
+    p = out / f"{scene.name}_error.png"
+    plot_error(log, p, title=f"{scene.name} ({log.trajectory}): position error p − p_ref")
     paths.append(p)
     if scene.has_moving:  # one pass of the moving obstacles, animated
         from ..plots import animate_scene

@@ -9,6 +9,7 @@ import numpy as np
 
 DEFAULT_K = (128, 256, 512, 896, 1024, 2048, 4096, 8192, 16384)
 DEFAULT_N = (5, 10, 15, 20, 30)
+PAPER_K = 896  # the paper's rollouts (Table II)
 
 
 @dataclass(frozen=True)
@@ -108,7 +109,10 @@ def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu
 
 
 def plot_sweep(results, path, device: str = "", budget_ms: float = 10.0) -> None:
-    """Fig. 3: iteration time against K, one line per N, with the 10 ms budget of 100 Hz."""
+    """Fig. 3: iteration time against K (log scale, a labelled tick at each K measured), one line
+    per N, with the 10 ms budget of 100 Hz."""
+    from matplotlib.ticker import NullLocator
+
     from ..plots import _save, plt
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -119,6 +123,12 @@ def plot_sweep(results, path, device: str = "", budget_ms: float = 10.0) -> None
         ax.fill_between(ks, [r.median_ms for r in rs], [r.p99_ms for r in rs], alpha=0.15)
     ax.axhline(budget_ms, color="k", ls="--", lw=1, label="10 ms (100 Hz)")
     ax.set_xscale("log", base=2)
+    measured = sorted({r.K for r in results})  # ticks at the K measured
+    if PAPER_K in measured:
+        ax.axvline(PAPER_K, color="0.5", ls=":", lw=1, label=f"K = {PAPER_K} (the paper's)")
+    close = any(b / a < 1.3 for a, b in zip(measured, measured[1:]))  # 896 beside 1024: upright labels collide
+    ax.set_xticks(measured, [str(k) for k in measured], rotation=90 if close else 0, fontsize=8 if close else None)
+    ax.xaxis.set_minor_locator(NullLocator())
     ax.set_yscale("log")
     ax.set_xlabel("rollouts K")
     ax.set_ylabel("iteration time [ms] (band: median to p99)")

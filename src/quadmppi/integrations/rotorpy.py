@@ -392,7 +392,7 @@ class RotorPyTrajectory(Trajectory):
                 pos[k, i] = v
             for k, key in enumerate(("yaw", "yaw_dot", "yaw_ddot")):
                 yaw[k, i] = float(out.get(key, 0.0))
-        return (pos[0], pos[1], pos[2], pos[3], pos[4], yaw[0], yaw[1], yaw[2])
+        return FlatOutput(pos[0], pos[1], pos[2], pos[3], pos[4], yaw[0], yaw[1], yaw[2])
 
 
 class FlatOutputs:

@@ -84,7 +84,7 @@ class RepairedTrajectory(Trajectory):
         t = np.asarray(times, dtype=np.float64).reshape(-1)
         p, v, a, j, s, yaw, yaw_rate, yaw_acc = self.base.flat(t)
         if not self.detours:
-            return p, v, a, j, s, yaw, yaw_rate, yaw_acc
+            return FlatOutput(p, v, a, j, s, yaw, yaw_rate, yaw_acc)
         p, v, a, j, s = (x.copy() for x in (p, v, a, j, s))
         for d, since, until in self.detours:
             tau = self._local(d, since, until, t)
@@ -93,7 +93,7 @@ class RepairedTrajectory(Trajectory):
                 out = d.flat(tau[inside])
                 for dst, src in zip((p, v, a, j, s), out):
                     dst[inside] = src
-        return p, v, a, j, s, yaw, yaw_rate, yaw_acc
+        return FlatOutput(p, v, a, j, s, yaw, yaw_rate, yaw_acc)
 
     def _local(self, d: Detour, since: float, until: float, t: np.ndarray) -> np.ndarray:
         """The detour's own time ts + (t − instance start) for each t inside an applying instance, else NaN."""

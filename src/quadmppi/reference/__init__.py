@@ -1,9 +1,12 @@
 """Reference trajectories: flat outputs p(t) to snap and ψ(t), and full reference states.
 
 `trajectories.get(name)` gives the paper's four trajectories (Fig. 5, Table III);
-`WaypointTrajectory.from_csv(path)` a smoothed CSV of timed waypoints;
-`load_trajectory(name_or_path)` either. `Trajectory.sample(times)` returns a
-`ReferenceSample` with `.state` (n, 13), `.thrust`, `.body_rates` by differential flatness.
+`WaypointTrajectory.from_csv(path)` waypoints flown as given (timed, or timed from speed and
+acceleration limits); `load_trajectory(name_or_path)` either. `Trajectory.flat(times)` returns a
+`FlatOutput` (p, v, a, j, s, yaw, yaw_rate, yaw_acc) and `Trajectory.sample(times)` a
+`ReferenceSample` with `.state` (n, 13), `.thrust`, `.body_rates` by differential flatness;
+`feasibility.check(traj, vehicle)` what the reference asks beyond the vehicle's limits;
+`LeadIn(traj, start)` the trajectory flown from rest.
 """
 from __future__ import annotations
 
@@ -12,10 +15,11 @@ import os
 from . import builtin as trajectories
 from .builtin import ALL_NAMES, NAMES, HarmonicTrajectory
 from .flatness import flat_to_state, quat_to_rot, rot_to_quat
-from .trajectory import ReferenceSample, Trajectory
+from .trajectory import FlatOutput, ReferenceSample, Trajectory
 from .waypoints import WaypointTrajectory
 
 __all__ = [
+    "FlatOutput",
     "NAMES",
     "HarmonicTrajectory",
     "ReferenceSample",

@@ -123,7 +123,7 @@ class HarmonicTrajectory(Trajectory):
             yaw = np.full(n, self.yaw0)
             yaw_rate = np.zeros(n)
             yaw_acc = np.zeros(n)
-        return p, v, a, j, s, yaw, yaw_rate, yaw_acc
+        return FlatOutput(p, v, a, j, s, yaw, yaw_rate, yaw_acc)
 
 
 def _circle(name: str, vmax: float, amax: float, centre, e1, e2) -> HarmonicTrajectory:

@@ -102,4 +102,4 @@ class LeadIn(Trajectory):
             yaw[B] = Y0
             yaw_rate[B] = Y1 * t1
             yaw_acc[B] = Y2 * t1 ** 2 + Y1 * t2
-        return p, v, a, j, s, yaw, yaw_rate, yaw_acc
+        return FlatOutput(p, v, a, j, s, yaw, yaw_rate, yaw_acc)

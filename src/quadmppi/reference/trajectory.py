@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -14,8 +15,18 @@ __all__ = ["FlatOutput", "ReferenceSample", "Trajectory", "as_times"]
 _MASS = VehicleParams.mass  # 1.21 kg, Table I
 _GRAVITY = VehicleParams.gravity  # 9.81 m/s²
 
-#: (p, v, a, j, s, yaw, yaw_rate, yaw_acc): (n,3) ×5 and (n,) ×3
-FlatOutput = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+class FlatOutput(NamedTuple):
+    """A flat output at n times (a tuple: `p, v, a, j, s, yaw, yaw_rate, yaw_acc = traj.flat(t)`
+    still unpacks it). World ENU, SI units."""
+
+    p: np.ndarray  # (n, 3) position [m]
+    v: np.ndarray  # (n, 3) velocity [m/s]
+    a: np.ndarray  # (n, 3) acceleration [m/s²], kinematic (without gravity)
+    j: np.ndarray  # (n, 3) jerk [m/s³]
+    s: np.ndarray  # (n, 3) snap [m/s⁴]
+    yaw: np.ndarray  # (n,) heading ψ [rad]
+    yaw_rate: np.ndarray  # (n,) ψ̇ [rad/s]
+    yaw_acc: np.ndarray  # (n,) ψ̈ [rad/s²]
 
 
 def as_times(times) -> np.ndarray:

@@ -270,7 +270,7 @@ class WaypointTrajectory(Trajectory):
             for d in out[1:]:
                 d[outside] = 0.0
         p, v, a, j, s = (d[:, :3] for d in out)
-        return p, v, a, j, s, out[0][:, 3], out[1][:, 3], out[2][:, 3]
+        return FlatOutput(p, v, a, j, s, out[0][:, 3], out[1][:, 3], out[2][:, 3])
 
     def __repr__(self) -> str:
         return f"WaypointTrajectory(name={self.name!r}, waypoints={self.times.shape[0]}, period={self.period:.4g})"

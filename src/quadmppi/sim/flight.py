@@ -203,6 +203,29 @@ class FlightLog:
     def replace(self, **changes) -> "FlightLog":
         return dataclasses.replace(self, **changes)
 
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """Write the per-period arrays as one CSV (for other tools), whole (temporary name, then
+        rename): a header row of column names with units, then one row per period. The
+        provenance goes in `#` comment lines above the header (JSON)."""
+        from ..io import atomic_path
+
+        state = ("px", "py", "pz", "qw", "qx", "qy", "qz", "vx", "vy", "vz", "wx", "wy", "wz")
+        units = ("m",) * 3 + ("",) * 4 + ("m/s",) * 3 + ("rad/s",) * 3
+        names = ["t [s]"] + [f"{p}_{n}" + (f" [{u}]" if u else "") for p in ("state", "ref")
+                             for n, u in zip(state, units)]
+        names += ["cmd_thrust [N]", "cmd_wx [rad/s]", "cmd_wy [rad/s]", "cmd_wz [rad/s]", "compute_time [s]",
+                  "ess", "temperature", "deadline_missed", "estimate_age [s]"]
+        data = np.column_stack([self.t, self.state, self.reference, self.command, self.compute_time, self.ess,
+                                self.temperature, self.deadline_missed, self.estimate_age])
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write(f"# quadmppi flight log: {self.trajectory} / {self.controller}; outcome {self.outcome}\n")
+                fh.write(f"# provenance: {self.provenance}\n")
+                fh.write(",".join(names) + "\n")
+                np.savetxt(fh, data, delimiter=",", fmt="%.9g")
+        return path
+
     def since(self, t0: float) -> "FlightLog":
         """The rows at t >= t0 [s] (the trajectory proper after a bridge flight's lead-in: `since(log.lead_in)`)."""
         keep = self.t >= t0 - 1e-9
@@ -293,7 +316,10 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     """Fly `controller` along `trajectory` for `loops` × trajectory.period seconds on the plant.
 
     plant: None (default PlantParams()), a PlantParams, or a Plant (reset here).
-    progress: False, True (a tqdm bar on stderr), or the bar's label.
+    progress: False, True (a tqdm bar on stderr, when stderr is a terminal), or the bar's label.
+    The wall-clock time (`wall_time`, the real-time factor) starts when the flight does: the
+    plant kernel is compiled when the plant is built, the controller's when it is built, and the
+    global guide plans in `controller.prepare` before it.
     scene: None, or a `Scene` (anything with `collides(points (n, 3)) -> bool (n,)` and
     `clearance(points) -> (n,)`): the plant's body, a ball of the scene's vehicle radius, is
     checked at every 1 kHz plant step; `collisions` counts entries into an obstacle and
@@ -319,8 +345,7 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
                          "k passes of a closed path")
     if not (isinstance(control_period, (int, float)) and math.isfinite(control_period) and control_period > 0):
         raise ValueError(f"control_period = {control_period!r}: must be a finite number > 0 s")
-    wall0 = time.perf_counter()
-    pl = _make_plant(plant)
+    pl = _make_plant(plant)  # compiles (or loads) the plant kernel: before the clock starts
     veh = pl.params.vehicle
     if scene is not None:
         check_start(trajectory, scene, mass=veh.mass)
@@ -364,7 +389,8 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     timed = bool(getattr(scene, "has_moving", False))
     plant_dt = float(pl.params.dt)
     bar = None
-    if progress:
+    wall0 = time.perf_counter()  # the flight's clock: everything compiled and planned before it
+    if progress and sys.stderr.isatty():  # progress bars only on a terminal: logs stay free of \r frames
         from tqdm import tqdm
 
         bar = tqdm(total=n, file=sys.stderr, unit="step", desc=progress if isinstance(progress, str) else f"{getattr(controller, 'name', 'controller')}")

@@ -465,6 +465,21 @@ def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ])
 
 
+_WARM = False
+
+
+def _warm_up() -> None:
+    """Compile (or load from the cache) the plant kernel once per process, on a scratch plant, so
+    that no flight's clock or progress bar counts it."""
+    global _WARM
+    if _WARM:
+        return
+    _WARM = True
+    scratch = Plant.__new__(Plant)
+    Plant.__init__(scratch, PlantParams(), warm=False)
+    scratch.step(np.array([scratch.params.vehicle.hover_thrust, 0.0, 0.0, 0.0]), scratch.params.dt)
+
+
 class Plant:
     """The simulated quadrotor: `reset`, then `step(command, duration)` per control period.
 
@@ -473,7 +488,9 @@ class Plant:
     `measure` gives the state estimate: the state `estimator.latency` ago plus its errors.
     """
 
-    def __init__(self, params: PlantParams | None = None) -> None:
+    def __init__(self, params: PlantParams | None = None, warm: bool = True) -> None:
+        if warm:
+            _warm_up()
         self.params = params if params is not None else PlantParams()
         if not isinstance(self.params, PlantParams):
             raise ValueError(f"params = {self.params!r}: must be a PlantParams")
