@@ -6,14 +6,18 @@
     log = qm.sim.fly(ctrl, qm.trajectories.get("circle"), loops=3)
     print(log.metrics())
 """
-from . import experiments, reference, sim, world
-from .baselines import MPCController, SE3Controller
-from .command import Command
-from .mppi import MPPIConfig, MPPIController
-from .reference import Trajectory, trajectories
-from .sim import FlightLog, PlantParams, fly
-from .vehicle import VehicleParams
-from .world import Scene, scenes
+from ._numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache()  # before any kernel is defined: a cache keyed on the package's source
+
+from . import experiments, reference, sim, world  # noqa: E402
+from .baselines import MPCController, SE3Controller  # noqa: E402
+from .command import Command  # noqa: E402
+from .mppi import MPPIConfig, MPPIController  # noqa: E402
+from .reference import Trajectory, trajectories  # noqa: E402
+from .sim import FlightLog, PlantParams, fly  # noqa: E402
+from .vehicle import VehicleParams  # noqa: E402
+from .world import Scene, scenes  # noqa: E402
 
 __version__ = "0.1.0"
 

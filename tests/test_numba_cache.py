@@ -1,0 +1,89 @@
+"""The Numba disk cache is keyed on the package's source: an edit of a module that a cached kernel
+inlines from never runs stale code (issue #13, item 6)."""
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from quadmppi import _numba_cache
+from quadmppi._numba_cache import cache_dir, configure, source_hash
+
+
+def _tree(root: Path, files: dict[str, str]) -> Path:
+    for name, text in files.items():
+        (root / name).parent.mkdir(parents=True, exist_ok=True)
+        (root / name).write_text(text)
+    return root
+
+
+def test_source_hash_follows_every_file_and_only_the_source(tmp_path):
+    root = _tree(tmp_path / "pkg", {"a.py": "x = 1\n", "sub/b.py": "y = 2\n"})
+    h0 = source_hash(root)
+    assert source_hash(root) == h0
+    (root / "__pycache__").mkdir()
+    (root / "__pycache__" / "junk.py").write_text("z = 3\n")  # caches are not source
+    (root / "notes.txt").write_text("not python\n")
+    assert source_hash(root) == h0
+    (root / "sub" / "b.py").write_text("y = 3\n")
+    assert source_hash(root) != h0
+    (root / "sub" / "b.py").write_text("y = 2\n")
+    assert source_hash(root) == h0
+    (root / "c.py").write_text("")
+    assert source_hash(root) != h0
+
+
+def test_configure_points_numba_at_the_hashed_directory_and_prunes_old_ones(tmp_path, monkeypatch):
+    from numba.core import config
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(config, "CACHE_DIR", config.CACHE_DIR)  # restored after the test
+    root = _tree(tmp_path / "pkg", {"a.py": "x = 1\n"})
+    first = configure(root)
+    assert first == root / "__pycache__" / f"numba-{source_hash(root)}" and first.is_dir()
+    assert config.CACHE_DIR == str(first)
+    (root / "a.py").write_text("x = 2\n")
+    second = configure(root)
+    assert second != first and second.is_dir() and not first.exists()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert configure(root) is None and config.CACHE_DIR == str(second)  # the user's own setting stands
+
+
+def test_the_package_kernels_cache_under_the_source_hash():
+    from quadmppi.mppi.kernels import rollout_costs
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        pytest.skip("NUMBA_CACHE_DIR is set in this environment: the user's cache directory is used as it is")
+    assert Path(rollout_costs._cache._cache_path).is_relative_to(cache_dir(_numba_cache.PACKAGE))
+
+
+def test_an_edit_of_an_inlined_module_is_compiled_anew(tmp_path):
+    """Numba alone keys a kernel on its own file: editing the module it inlines from ran stale code."""
+    pkg = _tree(tmp_path / "stalepkg", {
+        "__init__.py": "",
+        "b.py": "from numba import njit\n\n@njit(inline='always')\ndef f():\n    return 1\n",
+        "a.py": "from numba import njit\nfrom .b import f\n\n@njit(cache=True)\ndef g():\n    return f()\n",
+    })
+    script = textwrap.dedent(f"""
+        import os, sys
+        os.environ.pop("NUMBA_CACHE_DIR", None)
+        sys.path.insert(0, {str(tmp_path)!r})
+        from quadmppi._numba_cache import configure
+        from pathlib import Path
+        configure(Path({str(pkg)!r}))
+        from stalepkg.a import g
+        print(g())
+    """)
+
+    def run() -> str:
+        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+        assert out.returncode == 0, out.stderr
+        return out.stdout.strip()
+
+    assert run() == "1"
+    assert run() == "1"  # from the cache
+    (pkg / "b.py").write_text("from numba import njit\n\n@njit(inline='always')\ndef f():\n    return 2\n")
+    assert run() == "2"  # a.py unchanged: Numba alone would load g from its cache and print 1
