@@ -348,3 +348,15 @@ def test_a_slow_controller_build_says_it_is_compiling(capsys):
         pass  # a fast build says nothing
     _time.sleep(0.3)
     assert capsys.readouterr().err == ""
+
+
+def test_fly_under_cpu_load_counts_and_prints_its_deadline_misses(tmp_path, capsys):
+    js = tmp_path / "m.json"
+    assert main(["fly", "circle", "--loops", "1", "--K", "2048", "--cpu-load", "2", "--no-progress",
+                 "--json", str(js)]) == 0
+    out = capsys.readouterr().out
+    d = json.loads(js.read_text())
+    assert d["deadline_s"] == pytest.approx(0.0095) and d["cpu_load"] == 2
+    assert f"deadline misses            {d['deadline_misses']} of" in out
+    assert d["error_mean_m"] < 0.05  # late steps fly the previous plan: the circle is kept
+    _one_line_error(capsys, ["fly", "circle", "--controller", "se3", "--deadline", "5"], "--deadline", "mppi")

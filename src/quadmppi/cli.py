@@ -58,6 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a waypoint CSV without times: the speed its times are allocated for (default 2 m/s)")
     f.add_argument("--accel", type=float, default=None, metavar="M/S2",
                    help="a waypoint CSV without times: the acceleration limit of the allocation (default 3 m/s²)")
+    f.add_argument("--deadline", type=float, default=None, metavar="MS",
+                   help="MPPI's time budget per step: a later step's result is dropped and the previous nominal "
+                        "advanced in time flies the period (counted); default none, 9.5 ms with --cpu-load")
+    f.add_argument("--cpu-load", type=_nonneg_int, default=0, metavar="N",
+                   help="run N busy processes beside the loop, to see the controller under load")
     f.add_argument("--strict", action="store_true",
                    help="refuse a reference the vehicle cannot fly (thrust or rate limits) instead of warning")
     f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's); MPPI only")
@@ -195,7 +200,7 @@ def _names(allowed):
     return parse
 
 
-_MPPI_OPTIONS = {"K": "rollouts", "N": "prediction steps", "config": "MPPI configuration"}
+_MPPI_OPTIONS = {"K": "rollouts", "N": "prediction steps", "config": "MPPI configuration", "deadline": "time budget per step"}
 
 
 def _mppi_only(args, options: tuple[str, ...]) -> None:
@@ -408,6 +413,33 @@ class _CompilingNote:
         self._timer.cancel()
 
 
+class _CpuLoad:
+    """N busy processes (one spinning loop each) for the duration of a `with` block."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._procs: list = []
+
+    def __enter__(self):
+        import multiprocessing as mp
+
+        self._procs = [mp.Process(target=_spin, daemon=True) for _ in range(self.n)]
+        for p in self._procs:
+            p.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in self._procs:
+            p.terminate()
+        for p in self._procs:
+            p.join(5.0)
+
+
+def _spin() -> None:
+    while True:
+        pass
+
+
 def _make_controller(args, scene=None, plant=None):
     """The controller of `fly`; MPPI is told the plant's command delay and estimate latency
     (what a user measures once), as the fault suite does."""
@@ -416,6 +448,15 @@ def _make_controller(args, scene=None, plant=None):
     ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=args.config, scene=scene)
     if args.controller == "mppi":
         changes = {"N": args.N} if args.N is not None else {}
+        deadline = getattr(args, "deadline", None)
+        if deadline is None and getattr(args, "cpu_load", 0):
+            deadline = 9.5  # the control period less a 0.5 ms margin
+        if deadline is not None:
+            import math
+
+            if not (math.isfinite(deadline) and deadline > 0):
+                raise ValueError(f"--deadline {deadline}: must be a number > 0 ms")
+            changes["deadline"] = deadline * 1e-3
         if plant is not None:
             changes.update(command_delay=plant.command_delay, estimate_delay=plant.estimator.latency)
         if changes:
@@ -480,7 +521,7 @@ def cmd_fly(args) -> int:
     from .sim import fly
     from .sim.flight import SceneWarning, check_start
 
-    _mppi_only(args, ("K", "N", "config"))
+    _mppi_only(args, ("K", "N", "config", "deadline"))
     traj, args.loops = _flown_trajectory(args)
     scene = None
     if args.scene is not None:
@@ -495,7 +536,7 @@ def cmd_fly(args) -> int:
     if scene is not None and args.controller != "mppi":
         _note(f"{args.controller} ignores obstacles: it flies the reference through scene {scene.name!r} and the "
               "collisions are only counted (--controller mppi avoids them)")
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _CpuLoad(args.cpu_load):
         warnings.simplefilter("ignore", SceneWarning)  # said above, in one line
         log = fly(ctrl, traj, loops=1 if getattr(traj, "closed", None) is not None else args.loops, seed=args.seed,
                   scene=scene, plant=plant,
@@ -515,6 +556,10 @@ def cmd_fly(args) -> int:
         ("error max", f"{m['error_max_m']:.3f} m"),
         ("iteration p50 / p99 / max", f"{it['p50']:.2f} / {it['p99']:.2f} / {it['max']:.2f} ms"),
         ("real-time factor", f"{m['realtime_factor']:.1f}×"),
+        *([("deadline misses", f"{m['deadline_misses']} of {len(log)} steps (budget "
+            f"{ctrl.config.deadline * 1e3:.1f} ms" + (f", {args.cpu_load} busy processes beside" if args.cpu_load
+                                                     else "") + ")")]
+          if ctrl.name == "mppi" and ctrl.config.deadline is not None else []),
         ("diverged", "yes" if m["diverged"] else "no"),
     ]
     if fault is not None:
@@ -557,6 +602,9 @@ def cmd_fly(args) -> int:
                 "control_period_s": log.control_period,
                 "over_budget": over,
                 "realtime_factor": m["realtime_factor"],
+                "deadline_misses": m["deadline_misses"],
+                "deadline_s": ctrl.config.deadline if ctrl.name == "mppi" else None,
+                "cpu_load": args.cpu_load,
                 "diverged": m["diverged"],
                 **({"scene": scene.name, "collisions": m["collisions"], "min_clearance_m": m["min_clearance_m"]}
                    if scene is not None else {}),

@@ -83,6 +83,10 @@ class MPPIConfig:
     delay_compensation: bool = True  # plan from the state predicted through the commands still in flight
     command_delay: float = 0.0  # s, known delay from `step` returning to the command acting on the vehicle
     estimate_delay: float = 0.0  # s, known age of the state estimate when `step` receives it
+    # step's time budget [s]: when the iteration takes longer (a stalled core, a loaded machine) its late
+    # result is dropped and the previous nominal advanced in time is returned (`planned`), the miss counted.
+    # None: no budget, so that a seeded run is the same on any machine (a deadline makes results timing-dependent).
+    deadline: float | None = None
 
     def __post_init__(self) -> None:
         for name, lo in (("K", 1), ("N", 1)):
@@ -145,6 +149,9 @@ class MPPIConfig:
             raise ValueError(f"observer = {self.observer!r}: must be an ObserverParams")
         for name in ("command_delay", "estimate_delay"):
             object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, hi=0.5, unit="s"))
+        if self.deadline is not None:
+            object.__setattr__(self, "deadline", finite("deadline", self.deadline, lo=0.0, hi=1.0, strict=True,
+                                                        unit="s (or None: no budget)"))
 
     @classmethod
     def paper(cls) -> "MPPIConfig":

@@ -5,6 +5,7 @@ import dataclasses
 from dataclasses import dataclass
 
 import math
+import time
 
 import numpy as np
 from numba import njit
@@ -130,6 +131,8 @@ class MPPIController:
         self._base = np.zeros((c.N, 4))
         self.last_ess = float("nan")
         self.last_lambda = float("nan")
+        self.last_missed = False  # the last step overran `config.deadline` (its late result dropped)
+        self.deadline_misses = 0  # steps that did, since the last `reset`
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(0.0)
         self._cuda = None  # backend "cuda": the rollouts and eq. 5 on the GPU (mppi/cuda.py)
@@ -145,6 +148,8 @@ class MPPIController:
         """Start again at hover input (Alg. 1 lines 1–2) with the noise key at its seed, the
         observer at neutral estimates and no command in flight (the vehicle holds hover)."""
         self.state = self._initial_state(float(t) + self._lead)
+        self.last_missed = False
+        self.deadline_misses = 0
         self._lam = float(self.config.lam)
         self._P[:] = self._P0
         self._history.reset(self._hover)
@@ -154,10 +159,13 @@ class MPPIController:
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
         """One control period: Alg. 1 lines 4–19 at time t [s] from the state estimate."""
+        started = time.perf_counter()
+        self.last_missed = False
         x = validated(state, self.safe_mode)
         if x is None:
             return self._safe_command()
         c = self.config
+        estimate = x
         x, t_plan = self._start_state(float(t), x)
         times = t_plan + self._offsets
         repaired = self._tracked(trajectory, float(t))
@@ -204,6 +212,13 @@ class MPPIController:
         else:
             weighted_sum(self._weights, self._noise, self._delta)
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
+        if c.deadline is not None and time.perf_counter() - started > c.deadline:
+            # late: the previous nominal advanced in time flies this period; the next step re-samples it
+            self.last_missed = True
+            self.deadline_misses += 1
+            cmd = self.planned(t, estimate)
+            self._history.push(float(t), cmd.as_array())
+            return cmd
         nominal += self._delta
         np.clip(nominal, self._lo, self._hi, out=nominal)
         cmd = self._output(x, nominal[0])

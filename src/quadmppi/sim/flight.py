@@ -379,6 +379,9 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     estimate = np.full((n, 4), np.nan)
     ess = np.full(n, np.nan)
     temperature = np.full(n, np.nan)
+    missed = np.full(n, np.nan)  # deadline misses of a controller with a time budget (NaN: no budget)
+    deadline = getattr(getattr(controller, "config", None), "deadline", None) is not None and hasattr(
+        controller, "last_missed")
     observer = hasattr(controller, "disturbance")  # MPPIController: its observer's estimate
     mass = getattr(getattr(controller, "vehicle", None), "mass", veh.mass)
     diverged = False
@@ -405,6 +408,8 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             u = cmd.as_array() if hasattr(cmd, "as_array") else np.asarray(cmd, dtype=np.float64)
             commands[k] = u
             ess[k] = _scalar(getattr(controller, "last_ess", None))
+            if deadline:
+                missed[k] = float(bool(controller.last_missed))
             temperature[k] = _scalar(getattr(controller, "last_lambda", None))
             if observer:
                 d = controller.disturbance
@@ -457,5 +462,6 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
         estimate=estimate[:count],
         ess=ess[:count],
         temperature=temperature[:count],
+        deadline_missed=missed[:count],
         provenance=provenance,
     )
