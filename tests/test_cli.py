@@ -236,7 +236,7 @@ def test_timing_cuda_without_a_gpu_exits_2_with_one_line(capsys):
     from quadmppi.mppi import cuda
 
     if cuda.unavailable_reason() is None:
-        pytest.skip("CUDA kernels can run here")
+        pytest.skip("a GPU is present: this test checks the one-line refusal on a machine without one")
     _one_line_error(capsys, ["timing", "--backend", "cuda", "--K", "64", "--N", "5", "--iterations", "1",
                              "--no-progress"], "backend='cuda' is not available")
 

@@ -175,7 +175,7 @@ def test_cuda_backend_without_a_gpu_is_a_value_error():
     from quadmppi.mppi import cuda
 
     if cuda.unavailable_reason() is None:
-        pytest.skip("CUDA kernels can run here")
+        pytest.skip("a GPU is present: this test checks the one-line refusal on a machine without one")
     with pytest.raises(ValueError, match="backend='cuda' is not available"):
         timing.check_backend("cuda")
     with pytest.raises(RuntimeError):  # what it always was
