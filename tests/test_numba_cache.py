@@ -19,19 +19,21 @@ def _tree(root: Path, files: dict[str, str]) -> Path:
     return root
 
 
-def test_source_hash_follows_every_file_and_only_the_source(tmp_path):
-    root = _tree(tmp_path / "pkg", {"a.py": "x = 1\n", "sub/b.py": "y = 2\n"})
+def test_source_hash_follows_the_kernels_and_what_they_import_only(tmp_path):
+    root = _tree(tmp_path / "pkg", {"k.py": "from numba import njit\nfrom .sub.b import y\n\n@njit(cache=True)\ndef f():\n    return y\n",
+                                    "sub/b.py": "y = 2\n", "cli.py": "from .k import f\n"})
     h0 = source_hash(root)
     assert source_hash(root) == h0
     (root / "__pycache__").mkdir()
     (root / "__pycache__" / "junk.py").write_text("z = 3\n")  # caches are not source
     (root / "notes.txt").write_text("not python\n")
+    (root / "cli.py").write_text("from .k import f\nprint(f())\n")  # no kernel can reach it
     assert source_hash(root) == h0
-    (root / "sub" / "b.py").write_text("y = 3\n")
+    (root / "sub" / "b.py").write_text("y = 3\n")  # a constant the kernel inlines
     assert source_hash(root) != h0
     (root / "sub" / "b.py").write_text("y = 2\n")
     assert source_hash(root) == h0
-    (root / "c.py").write_text("")
+    (root / "c.py").write_text("from numba import njit\n")  # a new kernel module
     assert source_hash(root) != h0
 
 
@@ -40,11 +42,11 @@ def test_configure_points_numba_at_the_hashed_directory_and_prunes_old_ones(tmp_
 
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setattr(config, "CACHE_DIR", config.CACHE_DIR)  # restored after the test
-    root = _tree(tmp_path / "pkg", {"a.py": "x = 1\n"})
+    root = _tree(tmp_path / "pkg", {"a.py": "import numba  # njit\nx = 1\n"})
     first = configure(root)
     assert first == root / "__pycache__" / f"numba-{source_hash(root)}" and first.is_dir()
     assert config.CACHE_DIR == str(first)
-    (root / "a.py").write_text("x = 2\n")
+    (root / "a.py").write_text("import numba  # njit\nx = 2\n")
     second = configure(root)
     assert second != first and second.is_dir() and not first.exists()
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
@@ -87,3 +89,9 @@ def test_an_edit_of_an_inlined_module_is_compiled_anew(tmp_path):
     assert run() == "1"  # from the cache
     (pkg / "b.py").write_text("from numba import njit\n\n@njit(inline='always')\ndef f():\n    return 2\n")
     assert run() == "2"  # a.py unchanged: Numba alone would load g from its cache and print 1
+
+
+def test_the_package_hash_covers_the_inlined_modules_and_not_the_cli():
+    names = {p.relative_to(_numba_cache.PACKAGE).as_posix() for p in _numba_cache.kernel_sources()}
+    assert {"mppi/kernels.py", "mppi/cost.py", "model/dynamics.py", "world/field.py", "vehicle.py"} <= names
+    assert "cli.py" not in names and "experiments/table3.py" not in names

@@ -3,8 +3,11 @@
 Numba keys a cached kernel on its own source file's timestamp only. A kernel that inlines
 functions from another module (the rollout kernel inlines `mppi/cost.py`, `world/field.py`,
 `model/dynamics.py`) would load stale machine code after an edit of one of those modules. So
-quadmppi points Numba's cache at a directory named by a hash of every `.py` file of the
-package: any edit gives a new directory, and so a fresh compile; an unchanged tree reuses it.
+quadmppi points Numba's cache at a directory named by a hash of the source a kernel can see: every
+module that defines a kernel (`njit`, `jit`, `cuda.jit`, `vectorize`) and every package module it
+imports (whose functions and constants a kernel can inline). An edit there gives a new directory,
+and so a fresh compile; an edit elsewhere (the CLI, the experiments, the bridge) keeps the cache,
+since no kernel can reach that code.
 
 Where: `<package>/__pycache__/numba-<hash>` when the package directory is writable (a source
 checkout), else `~/.cache/quadmppi/numba-<hash>` (an installed package). Older `numba-*`
@@ -14,20 +17,51 @@ calls `configure()` first.
 """
 from __future__ import annotations
 
+import ast
 import hashlib
 import os
+import re
 import shutil
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
 
 
+_KERNEL = re.compile(r"\b(njit|cuda\.jit|vectorize|guvectorize)\b|@(numba\.)?jit\b")
+
+
+def _imported(path: Path, root: Path) -> set[Path]:
+    """The package modules that `path` imports (relative imports: `from .x import y`)."""
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+    except (SyntaxError, UnicodeDecodeError):
+        return set()
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level > 0:
+            base = path.parent
+            for _ in range(node.level - 1):
+                base = base.parent
+            target = base.joinpath(*node.module.split(".")) if node.module else base
+            candidates = [target.with_suffix(".py"), target / "__init__.py", *(target / f"{a.name}.py" for a in node.names)]
+            out |= {c for c in candidates if c.is_file() and c.is_relative_to(root)}
+    return out
+
+
+def kernel_sources(root: Path = PACKAGE) -> list[Path]:
+    """The modules under `root` that define a kernel, and the package modules they import."""
+    files = [p for p in root.rglob("*.py") if "__pycache__" not in p.parts]
+    kernels = {p for p in files if _KERNEL.search(p.read_text(encoding="utf-8", errors="replace"))}
+    seen = set(kernels)
+    for p in kernels:
+        seen |= _imported(p, root)
+    return sorted(seen)
+
+
 def source_hash(root: Path = PACKAGE) -> str:
-    """sha256 (16 hex digits) of every .py file under `root`: relative path and content."""
+    """sha256 (16 hex digits) of `kernel_sources(root)`: relative path and content."""
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        if "__pycache__" in path.parts:
-            continue
+    for path in kernel_sources(root):
         h.update(path.relative_to(root).as_posix().encode())
         h.update(b"\0")
         h.update(path.read_bytes())
