@@ -15,21 +15,23 @@ def traj():
 
 
 def _stalling(monkeypatch, stall_on: set[int]):
-    """Make the rollout kernel stall 30 ms on the given call numbers (a stalled core, injected)."""
+    """Make the rollout kernel stall 250 ms on the given call numbers (a stalled core, injected):
+    far beyond the 100 ms budget of these tests, which an unstalled K = 256 iteration meets with
+    a wide margin even on a loaded machine (so the misses are the injected ones only)."""
     real = controller_module.rollout_costs
     calls = {"n": 0}
 
     def stalled(*args):
         real(*args)
         if calls["n"] in stall_on:
-            time.sleep(0.03)
+            time.sleep(0.25)
         calls["n"] += 1
 
     monkeypatch.setattr(controller_module, "rollout_costs", stalled)
 
 
 def test_a_late_step_returns_the_previous_nominal_advanced_in_time(monkeypatch, traj):
-    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig(K=256, deadline=0.01))
+    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig(K=256, deadline=0.1))
     x = traj.sample(np.zeros(1)).state[0]
     ctrl.reset(x, 0.0)
     _stalling(monkeypatch, {1})
@@ -37,21 +39,23 @@ def test_a_late_step_returns_the_previous_nominal_advanced_in_time(monkeypatch, 
     assert not ctrl.last_missed and ctrl.deadline_misses == 0
     before = ctrl.state
     expect = ctrl.planned(0.01, x)
-    cmd = ctrl.step(0.01, x, traj)  # call 1: stalls past the 10 ms budget
+    cmd = ctrl.step(0.01, x, traj)  # call 1: stalls past the budget
     assert ctrl.last_missed and ctrl.deadline_misses == 1
     assert cmd.thrust == pytest.approx(expect.thrust) and np.allclose(cmd.body_rates, expect.body_rates)
-    assert ctrl.state is before  # the late result did not replace the plan
-    ctrl.step(0.02, x, traj)  # call 2: on time again, re-sampled from the kept plan
-    assert not ctrl.last_missed and ctrl.deadline_misses == 1 and ctrl.state is not before
+    # the late result is the plan from the next step on (the command was the old plan's)
+    assert ctrl.state is not before and ctrl.state.iteration == before.iteration + 1
+    assert np.allclose(ctrl.state.u_prev, ctrl._plan_input(before, 0.01))  # the input applied: the old plan's
+    ctrl.step(0.02, x, traj)  # call 2: on time again
+    assert not ctrl.last_missed and ctrl.deadline_misses == 1
 
 
 def test_fly_logs_the_misses_and_without_a_budget_there_are_none(monkeypatch, traj):
-    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig(K=256, deadline=0.01))
+    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig(K=256, deadline=0.1))
     _stalling(monkeypatch, {10, 11, 50})
     log = qm.sim.fly(ctrl, traj, loops=0.1)
     missed = log.deadline_missed
     assert np.isfinite(missed).all()
-    assert set(np.flatnonzero(missed == 1.0)) >= {10, 11, 50} and log.metrics()["deadline_misses"] >= 3
+    assert set(np.flatnonzero(missed == 1.0)) == {10, 11, 50} and log.metrics()["deadline_misses"] == 3
     assert log.position_error.max() < 0.1  # three stale periods in 75 do not lose the circle
     free = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig(K=256))
     log2 = qm.sim.fly(free, traj, loops=0.1)

@@ -274,7 +274,7 @@ def test_unknown_preset_and_missing_file():
     ("gusts", (3,), r"gusts = \(3,\): must be a sequence of sim\.wind\.Gust"),
     ("battery", 1, r"battery = 1: must be None or a sim\.battery\.Battery"),
     ("estimator", None, r"estimator = None: must be a sim\.estimator\.EstimatorParams"),
-    ("command_delay", 2.0, r"command_delay = 2\.0: must be <= 1 s"),
+    ("command_delay", 2.0, r"command_delay = 2\.0: must be a finite number >= 0 and <= 1 s"),
     ("drag_coefficient", -0.1, r"drag_coefficient = -0\.1"),
 ])
 def test_plant_fault_fields_reject_bad_values(field, value, message):

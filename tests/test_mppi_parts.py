@@ -111,7 +111,7 @@ def test_config_paper_is_table_ii():
      ({"dt": float("nan")}, "dt"), ({"R": (1, 1, 1, -1)}, "R")],
 )
 def test_config_rejects_bad_values_naming_the_field(change, field):
-    with pytest.raises(ValueError, match=rf"^{field} = "):
+    with pytest.raises(ValueError, match=rf"^{field}(\[\d\])? = "):
         MPPIConfig().replace(**change)
 
 

@@ -58,15 +58,20 @@ def kernel_sources(root: Path = PACKAGE) -> list[Path]:
     return sorted(seen)
 
 
-def source_hash(root: Path = PACKAGE) -> str:
-    """sha256 (16 hex digits) of `kernel_sources(root)`: relative path and content."""
+def hash_files(root: Path, paths) -> str:
+    """sha256 (16 hex digits) of the files `paths` under `root`: relative path and content."""
     h = hashlib.sha256()
-    for path in kernel_sources(root):
+    for path in sorted(paths):
         h.update(path.relative_to(root).as_posix().encode())
         h.update(b"\0")
         h.update(path.read_bytes())
         h.update(b"\0")
     return h.hexdigest()[:16]
+
+
+def source_hash(root: Path = PACKAGE) -> str:
+    """`hash_files` of `kernel_sources(root)`."""
+    return hash_files(root, kernel_sources(root))
 
 
 def cache_dir(root: Path = PACKAGE) -> Path:

@@ -7,10 +7,12 @@ from pathlib import Path
 
 from .experiments.common import CONTROLLERS, TABLE3_CONTROLLERS
 from .experiments.faults import CONTROLLERS as _FAULT_CONTROLLERS
+from .interrupt import Terminated, hold, holding, sigterm_raises
 from .sim.faults import NAMES as _FAULT_NAMES
 from .sim.flight import DIVERGENCE_DISTANCE
 
 CONFIGS = ("default", "paper")
+MAX_CPU_LOAD = 64  # --cpu-load: busy processes at most (each one spins a core)
 TRAJECTORIES = ("eight", "slanted_circle", "line", "circle")
 
 
@@ -22,8 +24,8 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _int_at_least(lo: int):
-    """An argparse type: an integer >= lo."""
+def _int_at_least(lo: int, hi: int | None = None):
+    """An argparse type: an integer >= lo (and <= hi)."""
 
     def parse(text: str) -> int:
         try:
@@ -32,9 +34,30 @@ def _int_at_least(lo: int):
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
         if v < lo:
             raise argparse.ArgumentTypeError(f"{v} must be >= {lo}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"{v} must be <= {hi}")
         return v
 
     return parse
+
+
+def _config_name(text: str) -> str:
+    """An argparse type: a built-in MPPI configuration's name or the path of a TOML file."""
+    if text in CONFIGS or text.endswith(".toml") or Path(text).is_file():
+        return text
+    raise argparse.ArgumentTypeError(f"{text!r}: expected {', '.join(CONFIGS)} or an MPPIConfig TOML file")
+
+
+def _mppi_config(args):
+    """The MPPIConfig of `--config FILE` (None for a built-in name); `--seed`, when not given,
+    becomes the file's seed (else 0), so that a file's seed is never dropped in silence."""
+    from .mppi import MPPIConfig
+
+    name = getattr(args, "config", None)
+    cfg = MPPIConfig.load(name) if name is not None and name not in CONFIGS else None
+    if getattr(args, "seed", 0) is None:
+        args.seed = cfg.seed if cfg is not None else 0
+    return cfg
 
 
 _positive_int = _int_at_least(1)
@@ -51,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("trajectory", help="built-in name (eight, slanted_circle, line, circle) or a waypoint CSV")
     f.add_argument("--controller", default="mppi", choices=CONTROLLERS,
                    help="controller (default mppi; se3 has MRS's integrators, se3-plain not)")
-    f.add_argument("--config", default=None, choices=CONFIGS, help="MPPI configuration: tuned default (with --scene: the obstacle one, K = 8192 and a 1.5 s horizon) or Table II; MPPI only")
+    f.add_argument("--config", default=None, type=_config_name, metavar="NAME|FILE", help="MPPI configuration: default (tuned; with --scene: the obstacle one, K = 8192 and a 1.5 s horizon), paper (Table II) or an MPPIConfig TOML file (docs/decisions.md); MPPI only")
     f.add_argument("--loops", type=_positive_int, default=None,
                    help="loops of the trajectory (default 3; a waypoint CSV: 1 pass, more only for a closed path)")
     f.add_argument("--speed", type=float, default=None, metavar="M/S",
@@ -59,15 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--accel", type=float, default=None, metavar="M/S2",
                    help="a waypoint CSV without times: the acceleration limit of the allocation (default 3 m/s²)")
     f.add_argument("--deadline", type=float, default=None, metavar="MS",
-                   help="MPPI's time budget per step: a later step's result is dropped and the previous nominal "
-                        "advanced in time flies the period (counted); default none, 9.5 ms with --cpu-load")
-    f.add_argument("--cpu-load", type=_nonneg_int, default=0, metavar="N",
+                   help="MPPI's time budget per step: a later step flies the previous nominal advanced in time "
+                        "(counted; its result is the next plan); default none, 9.5 ms with --cpu-load")
+    f.add_argument("--cpu-load", type=_int_at_least(0, MAX_CPU_LOAD), default=0, metavar="N",
                    help="run N busy processes beside the loop, to see the controller under load")
     f.add_argument("--strict", action="store_true",
                    help="refuse a reference the vehicle cannot fly (thrust or rate limits) instead of warning")
     f.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's); MPPI only")
     f.add_argument("--N", type=_positive_int, default=None, help="prediction steps (default: the config's); MPPI only")
-    f.add_argument("--seed", type=_nonneg_int, default=0, help="seed of the controller's noise")
+    f.add_argument("--seed", type=_nonneg_int, default=None, help="seed of the controller's noise (default: the --config file's, else 0)")
     f.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     f.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     f.add_argument("--csv", type=Path, default=None, help="write the log's per-period arrays as CSV here")
@@ -79,10 +102,15 @@ def build_parser() -> argparse.ArgumentParser:
     o = sub.add_parser("obstacles", help="Sec. IV-D and beyond: MPPI through every built-in obstacle scene")
     o.add_argument("--loops", type=_positive_int, default=30, help="loops per scene (default 30)")
     o.add_argument("--scene", nargs="+", default=None, help="built-in names or TOML files (default every built-in scene)")
-    o.add_argument("--seed", type=_nonneg_int, default=0)
+    o.add_argument("--config", default="default", type=_config_name, metavar="NAME|FILE",
+                   help="MPPI configuration: default (the obstacle one: K = 8192, 1.5 s horizon), paper (Table II) or an "
+                        "MPPIConfig TOML file")
+    o.add_argument("--seed", type=_nonneg_int, default=None, help="seed of the controller's noise (default: the --config file's, else 0)")
     o.add_argument("--out", type=Path, default=None, help="directory for the pictures")
     o.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
     o.add_argument("--no-progress", action="store_true", help="no progress bars")
+    o.add_argument("--resume", action="store_true", help="skip the runs that an interrupted run of this same "
+                   "command finished (checkpoints in $XDG_CACHE_HOME/quadmppi/runs)")
 
     tm = sub.add_parser("timing", help="Fig. 3: time of one MPPI iteration against K and N")
     tm.add_argument("--K", type=_positive_int, nargs="+", default=None, help="rollouts (default 128 … 16384)")
@@ -101,10 +129,13 @@ def build_parser() -> argparse.ArgumentParser:
     fa.add_argument("--controllers", type=_names(_FAULT_CONTROLLERS), default=["mppi", "se3"],
                     help="comma-separated, of " + ",".join(_FAULT_CONTROLLERS) + " (default mppi,se3)")
     fa.add_argument("--trajectories", type=_names(TRAJECTORIES), default=list(TRAJECTORIES), help="comma-separated (default all four)")
-    fa.add_argument("--seed", type=_nonneg_int, default=0)
+    fa.add_argument("--config", default="default", type=_config_name, metavar="NAME|FILE", help="MPPI configuration: default (tuned), paper (Table II) or an MPPIConfig TOML file")
+    fa.add_argument("--seed", type=_nonneg_int, default=None, help="seed of the controller's noise (default: the --config file's, else 0)")
     fa.add_argument("--out", type=Path, default=None, help="directory for the figure (faults.png) and faults.csv")
     fa.add_argument("--json", type=Path, default=None, help="write the runs as JSON here")
     fa.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fa.add_argument("--resume", action="store_true", help="skip the runs that an interrupted run of this same "
+                    "command finished (checkpoints in $XDG_CACHE_HOME/quadmppi/runs)")
 
     si = sub.add_parser("sitl", help="the simulated vehicle as a PX4-like MAVLink endpoint over UDP")
     si.add_argument("--at", type=_triple, default=(0.0, 0.0, 0.0), metavar="X,Y,Z",
@@ -135,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="vehicle TOML file: the controller's VehicleParams and the thrust map (default Table I, "
                          "linear map with T_max = t_max)")
     px.add_argument("--controller", default="mppi", choices=CONTROLLERS)
-    px.add_argument("--config", default=None, choices=CONFIGS, help="MPPI configuration (default: default); MPPI only")
+    px.add_argument("--config", default=None, type=_config_name, metavar="NAME|FILE", help="MPPI configuration: default, paper or an MPPIConfig TOML file; MPPI only")
     px.add_argument("--K", type=_positive_int, default=None, help="rollouts (default: the config's); MPPI only")
     px.add_argument("--scene", default=None, help="obstacles the controller avoids: a built-in name or a TOML file")
     px.add_argument("--loops", type=_positive_int, default=1, help="loops of the trajectory after the lead-in (default 1)")
@@ -146,7 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="an estimate older than this is not planned from (default 50 ms)")
     px.add_argument("--timeout", type=float, default=10.0, metavar="S",
                     help="wait this long for the vehicle's heartbeat and first estimate (default 10 s)")
-    px.add_argument("--seed", type=_nonneg_int, default=0)
+    px.add_argument("--seed", type=_nonneg_int, default=None, help="seed of the controller's noise (default: the --config file's, else 0)")
     px.add_argument("--out", type=Path, default=None, help="directory for plots and the log (npz)")
     px.add_argument("--json", type=Path, default=None, help="write the metrics as JSON here")
     px.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -157,10 +188,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated, of " + ",".join(CONTROLLERS) + " (default mppi,mpc,se3; se3 has MRS's integrators, "
                         "se3-plain is the SE(3) law without them)")
     t.add_argument("--trajectories", type=_names(TRAJECTORIES), default=list(TRAJECTORIES), help="comma-separated (default all four)")
-    t.add_argument("--seed", type=_nonneg_int, default=0)
+    t.add_argument("--config", default="default", type=_config_name, metavar="NAME|FILE", help="MPPI configuration: default (tuned), paper (Table II) or an MPPIConfig TOML file")
+    t.add_argument("--seed", type=_nonneg_int, default=None, help="seed of the controller's noise (default: the --config file's, else 0)")
     t.add_argument("--out", type=Path, default=None, help="directory for table3.csv and the Fig. 6 plots")
     t.add_argument("--json", type=Path, default=None, help="write the table as JSON here")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
+    t.add_argument("--resume", action="store_true", help="skip the runs that an interrupted run of this same "
+                   "command finished (checkpoints in $XDG_CACHE_HOME/quadmppi/runs)")
     return p
 
 
@@ -250,13 +284,14 @@ def cmd_obstacles(args) -> int:
     scenes = [load_scene(n) for n in (args.scene or ob.SCENES)]  # validate all before flying
     for sc in scenes:
         ob.scene_trajectory(sc)  # each names a trajectory that starts clear of its obstacles
-    runs = []
-    cfg = ob.obstacle_config()
-    for sc in scenes:
-        run, log, snap = ob.run_scene(sc, args.loops, seed=args.seed, progress=False if args.no_progress else sc.name)
-        runs.append(run)
-        if args.out is not None:
-            args.out.mkdir(parents=True, exist_ok=True)
+    cfg = _multi_run_config(args, "mppi", ob.obstacle_config)
+    store = _run_store(args, cfg)
+    flown = ob.run_scenes(scenes, args.loops, seed=args.seed, progress=not args.no_progress, config=cfg, store=store)
+    runs = [r for r, _, _ in flown]
+    hold()  # the results are written whole, all of them: an interrupt from here on waits for them
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        for sc, (_, log, snap) in zip(scenes, flown):
             ob.write_figures(sc, log, snap, cfg.c_obs, args.out)
     head = (f"{'scene':24s} {'trajectory':15s} {'loops':>5s} {'collisions':>10s} {'min clear.':>10s} {'error':>8s} "
             f"{'error away':>10s} {'lag':>6s} {'off':>6s} {'ESS':>7s} {'p99 [ms]':>8s}")
@@ -277,6 +312,7 @@ def cmd_obstacles(args) -> int:
         write_json(args.json, {"runs": [r.as_dict() for r in runs], "provenance": run_record(
             args.seed, loops=args.loops, controller="mppi", config=cfg.replace(seed=args.seed),
             scenes=[scene_record(sc) for sc in scenes])})
+    store.remove()
     bad = [f"{r.scene} ({'diverged' if r.diverged else f'{r.collisions} collisions'})" for r in runs
            if r.collisions or r.diverged]
     if bad:
@@ -327,8 +363,12 @@ def cmd_table3(args) -> int:
     from .io import write_json
 
     t0 = time.perf_counter()
-    rows, logs = t3.run_table3(args.loops, args.controllers, args.trajectories, progress=not args.no_progress, seed=args.seed)
+    cfg = _multi_run_config(args, [c for c in args.controllers if c == "mppi"], lambda: None)
+    store = _run_store(args, cfg)
+    rows, logs = t3.run_table3(args.loops, args.controllers, args.trajectories, progress=not args.no_progress, seed=args.seed,
+                               config=cfg, store=store)
     wall = time.perf_counter() - t0
+    hold()  # the results are written whole, all of them: an interrupt from here on waits for them
     print(f"Table III on the plant, {args.loops} loops each (ours vs the paper's simulation; error mean ± std [m])")
     print(t3.format_table(rows))
     print(f"wall time {wall:.0f} s")
@@ -341,6 +381,7 @@ def cmd_table3(args) -> int:
         write_json(args.json, {**t3.to_json(rows), "loops": args.loops, "wall_time_s": wall,
                                "provenance": _runs_provenance(logs.values(), seed=args.seed, loops=args.loops,
                                                               trajectories=args.trajectories)})
+    store.remove()
     return 1 if any(r["results"][c]["diverged"] for r in rows for c in r["results"]) else 0
 
 
@@ -351,9 +392,12 @@ def cmd_faults(args) -> int:
     from .io import write_json
 
     t0 = time.perf_counter()
+    cfg = _multi_run_config(args, [c for c in args.controllers if c.startswith("mppi")], lambda: None)
+    store = _run_store(args, cfg)
     runs = fx.run_faults(args.faults, args.trajectories, args.controllers, loops=args.loops, seed=args.seed,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, config=cfg, store=store)
     wall = time.perf_counter() - t0
+    hold()  # the results are written whole, all of them: an interrupt from here on waits for them
     print(f"Tracking under faults, {args.loops} loops each, seed {args.seed}: error mean (max) [m]; "
           "η̂ / η: MPPI's thrust-scale estimate / truth; |f̂−f| / |f|: its force error / the force the model lacks "
           "(means over the last loop)")
@@ -376,7 +420,38 @@ def cmd_faults(args) -> int:
                                "provenance": run_record(args.seed, loops=args.loops, controllers=args.controllers,
                                                         trajectories=args.trajectories,
                                                         faults={n: fl.dumps(p) for n, p in specs})})
+    store.remove()
     return 1 if any(r.diverged for r in runs) else 0
+
+
+_NOT_IN_KEY = ("resume", "no_progress", "out", "json")  # what does not change a command's results
+
+
+def _multi_run_config(args, mppi_controllers, default):
+    """MPPI's configuration for table3 / faults / obstacles from --config: `default()` for
+    "default", Table II for "paper", else the file; refused when no MPPI controller flies."""
+    from .mppi import MPPIConfig
+
+    cfg = _mppi_config(args)  # settles --seed
+    if args.config != "default" and not mppi_controllers:
+        raise ValueError(f"--config {args.config}: applies to MPPI only, and no MPPI controller is flown (drop --config)")
+    if cfg is None:
+        cfg = MPPIConfig.paper() if args.config == "paper" else default()
+    return cfg.replace(seed=args.seed) if cfg is not None else None
+
+
+def _run_store(args, config=None):
+    """The checkpoints of this multi-run command (`experiments.checkpoint`): keyed on its
+    arguments but --resume, --no-progress, --out and --json, on the MPPI configuration flown
+    (a --config file's content, not its name) and on the package's source."""
+    from .experiments.checkpoint import RunStore, resume_note
+
+    key = {k: v for k, v in sorted(vars(args).items()) if k not in _NOT_IN_KEY}
+    if config is not None:
+        key["config"] = config.to_toml()
+    store = RunStore.for_command(args.command, key, resume=args.resume)
+    store.on_resume = resume_note(store.directory)
+    return store
 
 
 def _runs_provenance(logs, seed: int, **extra) -> dict:
@@ -436,6 +511,10 @@ class _CpuLoad:
 
 
 def _spin() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole process group: the parent stops us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler (forked): terminate() ends us quietly
     while True:
         pass
 
@@ -445,7 +524,8 @@ def _make_controller(args, scene=None, plant=None):
     (what a user measures once), as the fault suite does."""
     from .experiments.common import make_controller
 
-    ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=args.config, scene=scene)
+    cfg = _mppi_config(args)  # first: it settles --seed
+    ctrl = make_controller(args.controller, K=args.K, seed=args.seed, config=cfg or args.config, scene=scene)
     if args.controller == "mppi":
         changes = {"N": args.N} if args.N is not None else {}
         deadline = getattr(args, "deadline", None)
@@ -541,6 +621,7 @@ def cmd_fly(args) -> int:
         log = fly(ctrl, traj, loops=1 if getattr(traj, "closed", None) is not None else args.loops, seed=args.seed,
                   scene=scene, plant=plant,
                   progress=not args.no_progress)
+    hold()  # flown: the results are written whole, all of them (an interrupt from here on waits for them)
     log = log.with_provenance(fault=fault, config_preset=args.config if ctrl.name == "mppi" else None)
     m = log.metrics()
     it = m["iteration_ms"]
@@ -560,6 +641,8 @@ def cmd_fly(args) -> int:
             f"{ctrl.config.deadline * 1e3:.1f} ms" + (f", {args.cpu_load} busy processes beside" if args.cpu_load
                                                      else "") + ")")]
           if ctrl.name == "mppi" and ctrl.config.deadline is not None else []),
+        *([("command status", ", ".join(f"{k} {v}" for k, v in log.status_counts().items() if v)
+            + f" (of {len(log)} steps)")] if log.status_counts()["ok"] < len(log) else []),
         ("diverged", "yes" if m["diverged"] else "no"),
     ]
     if fault is not None:
@@ -697,8 +780,9 @@ def cmd_px4(args) -> int:
     config = BridgeConfig(lockstep=args.lockstep, hand_back=args.hand_back, stale_after=args.stale_after * 1e-3,
                           stale_abort=max(0.5, args.stale_after * 1e-3), connect_timeout=args.timeout)
     with _CompilingNote():
+        cfg = _mppi_config(args)
         ctrl = make_controller(args.controller, vehicle=airframe.vehicle, K=args.K, seed=args.seed,
-                               config=args.config, scene=scene)
+                               config=cfg or args.config, scene=scene)
     if scene is not None and args.controller != "mppi":
         _note(f"{args.controller} ignores obstacles: it flies the reference through scene {scene.name!r} "
               "(--controller mppi avoids them)")
@@ -706,6 +790,7 @@ def cmd_px4(args) -> int:
     with MavlinkLink(args.connect) as link:
         print(f"connecting on {args.connect} …", flush=True)
         log = OffboardBridge(link, airframe, config).fly(ctrl, traj, loops=args.loops, progress=progress)
+    hold()  # the flight's log, whole (also of an interrupted flight: a real one is not flown again)
     log = log.with_provenance(seed=args.seed, connect=args.connect, scene=scene_record(scene),
                               vehicle_file=str(args.vehicle) if args.vehicle is not None else None,
                               vehicle_file_sha256=sha256_file(args.vehicle) if args.vehicle is not None else None,
@@ -757,25 +842,32 @@ def cmd_px4(args) -> int:
         })
     if _over_budget(it["p99"], log.control_period):
         _warn_budget(it["p99"], log.control_period, "; lower --K" if ctrl.name == "mppi" else "")
+    if log.outcome.startswith("terminated"):
+        return 143
     if log.outcome.startswith("interrupted"):
         return 130
     return 0 if log.outcome == "completed" else 1
 
 
 def main(argv: list[str] | None = None) -> int:
+    """The `quadmppi` command; returns its exit status: 0, 1 (a run diverged or collided), 2 (bad
+    input, one line), 130 on SIGINT / 143 on SIGTERM (one line; no partial file, `interrupt`)."""
     from .provenance import command_line
 
     args = build_parser().parse_args(argv)
     try:
-        with command_line(argv):  # every record made now carries the command line
+        with sigterm_raises(), holding(), command_line(argv):  # every record made now carries the command line
             return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing,
                     "faults": cmd_faults, "sitl": cmd_sitl, "px4": cmd_px4}[args.command](args)
     except (ValueError, OSError) as exc:  # bridge.BridgeError is a ConnectionError
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")
         return 2
-    except KeyboardInterrupt:
-        sys.stderr.write("quadmppi: interrupted\n")
+    except Terminated as exc:  # SIGTERM (a KeyboardInterrupt: caught first)
+        sys.stderr.write(f"quadmppi: terminated{f' ({exc})' if str(exc) else ''}\n")
+        return 143
+    except KeyboardInterrupt as exc:
+        sys.stderr.write(f"quadmppi: interrupted{f' ({exc})' if str(exc) else ''}\n")
         return 130
 
 

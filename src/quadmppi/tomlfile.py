@@ -10,8 +10,13 @@ from pathlib import Path
 
 def read(path: str | Path, what: str) -> dict:
     """The TOML file at `path` as a dict; a missing, unreadable or invalid file is a ValueError."""
+    from .validation import MAX_FILE
+
     p = Path(path)
     try:
+        size = p.stat().st_size
+        if size > MAX_FILE:
+            raise ValueError(f"{p}: {size} bytes: a {what} must be at most {MAX_FILE} bytes")
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ValueError(f"{p}: no such {what}") from None
@@ -46,6 +51,12 @@ def build(cls, table, section: str, source: str, base=None, extra: tuple[str, ..
         raise ValueError(f"{source}: {section}.{exc}") from None
 
 
+def string(s: str) -> str:
+    """A TOML basic string: backslash, quote and the control characters TOML forbids raw escaped."""
+    return '"' + "".join("\\\\" if c == "\\" else '\\"' if c == '"' else
+                         f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in s) + '"'
+
+
 def value(v) -> str:
     """A TOML literal of a bool, number, string or sequence."""
     if isinstance(v, bool):
@@ -53,7 +64,7 @@ def value(v) -> str:
     if isinstance(v, (int, float)):
         return repr(float(v)) if isinstance(v, float) else str(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return string(v)
     if isinstance(v, (tuple, list)):
         return "[" + ", ".join(value(x) for x in v) + "]"
     raise ValueError(f"{v!r}: cannot be written as TOML")

@@ -1,22 +1,18 @@
 """Vehicle parameters (paper Table I) and the allocation matrix Γ (eq. 11)."""
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import Params, finite, vector
+
 GRAVITY = 9.81  # m/s², along −z (ENU)
 
 
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
-
-
 @dataclass(frozen=True)
-class VehicleParams:
+class VehicleParams(Params):
     """Quadrotor parameters of the rollout model and its control limits (Table I)."""
 
     mass: float = 1.21  # kg
@@ -35,18 +31,15 @@ class VehicleParams:
     drag_quadratic: float = 0.0  # N s²/m²
 
     def __post_init__(self) -> None:
-        for name in ("mass", "arm_length", "c_tf", "t_max", "omega_xy_max", "omega_z_max", "gravity"):
-            _positive(name, getattr(self, name))
-        for name in ("drag_linear", "drag_quadratic"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} = {v!r}: must be a finite number >= 0")
-        if len(self.inertia) != 3:
-            raise ValueError(f"inertia = {self.inertia!r}: must be the 3 diagonal entries of J in kg m²")
-        object.__setattr__(self, "inertia", tuple(float(v) for v in self.inertia))
-        for i, v in enumerate(self.inertia):
-            _positive(f"inertia[{i}]", v)
-        if not (math.isfinite(self.t_min) and 0.0 <= self.t_min < self.t_max):
+        units = {"mass": "kg", "arm_length": "m", "c_tf": "m", "t_max": "N", "omega_xy_max": "rad/s",
+                 "omega_z_max": "rad/s", "gravity": "m/s²"}
+        for name, unit in units.items():
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, strict=True, unit=unit))
+        for name, unit in (("drag_linear", "N s/m"), ("drag_quadratic", "N s²/m²")):
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, unit=unit))
+        object.__setattr__(self, "inertia", vector("inertia", self.inertia, 3, lo=0.0, strict=True, unit="kg m²"))
+        object.__setattr__(self, "t_min", finite("t_min", self.t_min, lo=0.0, unit="N"))
+        if self.t_min >= self.t_max:
             raise ValueError(f"t_min = {self.t_min!r}: must satisfy 0 <= t_min < t_max = {self.t_max}")
         if 4 * self.t_max <= self.mass * self.gravity:
             raise ValueError(
@@ -62,9 +55,6 @@ class VehicleParams:
     def paper_real(cls) -> "VehicleParams":
         """Table I, real-world limits."""
         return cls(t_max=8.0, omega_xy_max=6.0, omega_z_max=0.5)
-
-    def replace(self, **changes) -> "VehicleParams":
-        return dataclasses.replace(self, **changes)
 
     @property
     def hover_thrust(self) -> float:

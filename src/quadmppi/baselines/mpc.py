@@ -38,29 +38,22 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from ..command import Command, validated
+from ..command import FALLBACK, INVALID_STATE, Command, check_time, sample_reference, screen_state, worse
 from ..vehicle import VehicleParams
-from .se3 import SE3Controller, _check_number, attitude_command, hover_command
+from ..validation import Params, choice, finite, flag, integer, vector
+from .se3 import SE3Controller, attitude_command, hover_command
 
 __all__ = ["MPCParams", "MPCController", "AxisQP"]
 
 _E_Z = np.array([0.0, 0.0, 1.0])
 _POSITION_MODELS = ("taylor", "euler")
 _ACCEPTED = frozenset((1, 2, 7))  # OSQP_SOLVED, _SOLVED_INACCURATE, _MAX_ITER_REACHED
+_REFERENCE_COLUMNS = ("p", "v", "a", "j", "yaw", "yaw_rate")  # what the QPs and the attitude law read
 
-
-def _triple(name: str, value) -> tuple[float, float, float]:
-    try:
-        vals = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        vals = ()
-    if len(vals) != 3 or not all(math.isfinite(v) and v >= 0.0 for v in vals):
-        raise ValueError(f"{name} = {value!r}: must be 3 finite weights >= 0 on [p, v, a]")
-    return vals  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
-class MPCParams:
+class MPCParams(Params):
     """MRS MPC controller parameters (mrs_uav_controllers config/private/mpc_controller.yaml).
 
     Limits: 1.5× what the paper's trajectories need (MRS takes 1.5× the tracker's
@@ -94,30 +87,24 @@ class MPCParams:
     max_iter: int = 1000  # OSQP iteration limit per solve (its iterate is used when reached, as MRS uses CVXGEN's)
 
     def __post_init__(self) -> None:
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int) or self.horizon < 2:
-            raise ValueError(f"horizon = {self.horizon!r}: must be an integer >= 2 (prediction steps)")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ValueError(f"max_iter = {self.max_iter!r}: must be an integer >= 1")
+        def put(name, v):
+            object.__setattr__(self, name, v)
+
+        put("horizon", integer("horizon", self.horizon, 2))
+        put("max_iter", integer("max_iter", self.max_iter, 1))
         for name in ("dt_first", "dt", "v_max_xy", "a_max_xy", "j_max_xy", "v_max_z", "a_max_z", "u_max_z",
                      "eps_abs", "eps_rel", "rho"):
-            _check_number(name, getattr(self, name), 0.0, lo_open=True)
-            object.__setattr__(self, name, float(getattr(self, name)))
+            put(name, finite(name, getattr(self, name), lo=0.0, strict=True))
         for name in ("lag_xy", "lag_z"):
-            _check_number(name, getattr(self, name), 0.0, 0.99)
-            object.__setattr__(self, name, float(getattr(self, name)))
+            put(name, finite(name, getattr(self, name), 0.0, 0.99))
         for name in ("kq_xy", "kq_z"):
-            _check_number(name, getattr(self, name), 0.0)
-            object.__setattr__(self, name, float(getattr(self, name)))
-        _check_number("max_tilt", self.max_tilt, 0.0, math.radians(89.0), lo_open=True, what=" rad (< 89°)")
-        object.__setattr__(self, "max_tilt", float(self.max_tilt))
-        _check_number("initial_margin", self.initial_margin, 1.0)
-        object.__setattr__(self, "initial_margin", float(self.initial_margin))
+            put(name, finite(name, getattr(self, name), lo=0.0))
+        put("max_tilt", finite("max_tilt", self.max_tilt, 0.0, math.radians(89.0), strict=True, unit="rad (< 89°)"))
+        put("initial_margin", finite("initial_margin", self.initial_margin, lo=1.0))
         for name in ("q_xy", "s_xy", "q_z", "s_z"):
-            object.__setattr__(self, name, _triple(name, getattr(self, name)))
-        if not isinstance(self.first_knot_position_only, bool):
-            raise ValueError(f"first_knot_position_only = {self.first_knot_position_only!r}: must be True or False")
-        if self.position_model not in _POSITION_MODELS:
-            raise ValueError(f"position_model = {self.position_model!r}: must be one of {', '.join(_POSITION_MODELS)}")
+            put(name, vector(name, getattr(self, name), 3, lo=0.0, unit="weights on p, v, a"))
+        flag("first_knot_position_only", self.first_knot_position_only)
+        choice("position_model", self.position_model, _POSITION_MODELS)
 
     @property
     def steps(self) -> np.ndarray:
@@ -255,7 +242,15 @@ class MPCController:
 
     After each `step`: `last_inputs` (3, N) and `last_states` (3, N, 3) per axis x, y, z,
     `last_status` (3,) OSQP status values, `last_relaxed` (3,) bool, `fallbacks` (count of
-    periods that used the SE(3) fallback).
+    periods that used the SE(3) fallback; their commands have status "fallback").
+
+    Hostile input (docs/decisions.md, "Hostile input"): without `safe_mode` a state that is not
+    13 finite numbers with a unit quaternion, a non-finite t, or a reference that gives NaN/inf
+    over the horizon is a ValueError naming it. With `safe_mode` the command's `status` says
+    what flew: "invalid_state" (hover thrust, zero rates), "repaired" (a non-unit nonzero
+    quaternion normalised, then flown as usual), "invalid_reference" (`SE3Controller.hold`:
+    the PD position loop to where the reference was lost; the QPs start again from the
+    reference when it is finite again), "fallback" (a QP unsolved: the SE(3) position loop).
     """
 
     name = "mpc"
@@ -290,6 +285,7 @@ class MPCController:
         """Forget the previous inputs, velocity and warm starts; the first step starts from the reference."""
         for ax in self.axes:
             ax.reset()
+        self._fallback.reset()
         self._u_prev: np.ndarray | None = None
         self._v_prev: np.ndarray | None = None
         self._t_prev = 0.0
@@ -300,13 +296,22 @@ class MPCController:
         self.last_relaxed = np.zeros(3, dtype=bool)
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
-        """One control period at time t [s]: three QPs, then the SE(3) attitude law."""
-        x = validated(state, self.safe_mode)
-        if x is None:
-            return hover_command(self.vehicle)
+        """One control period at time t [s]: three QPs, then the SE(3) attitude law (hostile
+        input and the command's status: the class docstring)."""
+        t = check_time(t, self.safe_mode)
+        x, status = screen_state(state, self.safe_mode)
+        if t is None or x is None:
+            return hover_command(self.vehicle, INVALID_STATE)
         veh = self.vehicle
-        ref = trajectory.sample(t + self._offsets, mass=veh.mass, gravity=veh.gravity)
-        s0 = self._initial_state(x, float(t), ref)
+        ref = sample_reference(trajectory, t + self._offsets, _REFERENCE_COLUMNS, self.safe_mode, mass=veh.mass,
+                               gravity=veh.gravity)
+        if ref is None:  # the QPs start again from the reference when it is back (as after a reset)
+            for ax in self.axes:
+                ax.reset()
+            self._u_prev = None
+            return self._fallback.hold(x)
+        self._fallback._hold = None  # the reference is back: the next loss holds where that happens
+        s0 = self._initial_state(x, t, ref)
         u_prev = ref.a[0] if self._u_prev is None else self._u_prev
         r = np.stack([ref.p[1:], ref.v[1:], ref.a[1:]], axis=2)  # (N, 3 axes, [p, v, a])
         if self.params.first_knot_position_only:
@@ -326,13 +331,15 @@ class MPCController:
             self._u_prev = u0.copy()
         else:  # safe fallback: the SE(3) position loop on this reference
             self.fallbacks += 1
+            status = worse(status, FALLBACK)
             acc = self._fallback.desired_acceleration(x, ref)
             self._u_prev = np.clip(acc, -self._a_lim, self._a_lim)
             for ax in self.axes:
                 ax.reset()
         force = veh.mass * (acc + veh.gravity * _E_Z)
-        return attitude_command(veh, x, force, float(ref.yaw[0]), float(ref.yaw_rate[0]), ref.j[0],
-                                self._kq, self._max_tilt)
+        cmd = attitude_command(veh, x, force, float(ref.yaw[0]), float(ref.yaw_rate[0]), ref.j[0],
+                               self._kq, self._max_tilt)
+        return cmd.with_status(worse(cmd.status, status))
 
     def _initial_state(self, x: np.ndarray, t: float, ref) -> np.ndarray:
         """s_0 per axis (3 axes, [p, v, â]); MRS's rule: v or â beyond margin × limit → reference's.

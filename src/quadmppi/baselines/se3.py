@@ -45,8 +45,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..command import Command, validated
+from ..command import (FALLBACK, INVALID_REFERENCE, INVALID_STATE, OK, Command, check_time, sample_reference,
+                       screen_state, worse)
 from ..reference.flatness import quat_to_rot
+from ..validation import Params, finite
 from ..vehicle import VehicleParams
 
 __all__ = ["SE3Gains", "SE3Integrals", "SE3Controller", "attitude_command", "desired_attitude"]
@@ -54,19 +56,11 @@ __all__ = ["SE3Gains", "SE3Integrals", "SE3Controller", "attitude_command", "des
 _E_Z = np.array([0.0, 0.0, 1.0])
 _MIN_SPECIFIC_THRUST = 0.5  # m/s², floor on ‖F_d‖/M in the jerk feed-forward (avoids 1/0)
 _MIN_MASS_FRACTION = 0.5  # the mass estimate M = m + Δm is kept >= this × m (MRS: only |Δm| <= km_lim)
-
-
-def _check_number(name: str, value, lo: float, hi: float = math.inf, lo_open: bool = False, what: str = "") -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok:
-        rel = ">" if lo_open else ">="
-        rng = f"{rel} {lo:g}" + (f" and <= {hi:g}" if math.isfinite(hi) else "")
-        raise ValueError(f"{name} = {value!r}: must be a finite number {rng}{what}")
+_REFERENCE_COLUMNS = ("p", "v", "a", "j", "yaw", "yaw_rate")  # what the position and attitude laws read
 
 
 @dataclass(frozen=True)
-class SE3Gains:
+class SE3Gains(Params):
     """Gains of the SE(3) controller; defaults are the MRS "soft"-class gains (docs/baselines.md)."""
 
     kp_xy: float = 6.0  # 1/s², horizontal position gain (m/s² per m)
@@ -89,10 +83,9 @@ class SE3Gains:
 
     def __post_init__(self) -> None:
         for name in self._NONNEGATIVE:
-            _check_number(name, getattr(self, name), 0.0)
-            object.__setattr__(self, name, float(getattr(self, name)))
-        _check_number("max_tilt", self.max_tilt, 0.0, math.radians(89.0), lo_open=True, what=" rad (< 89°)")
-        object.__setattr__(self, "max_tilt", float(self.max_tilt))
+            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0))
+        object.__setattr__(self, "max_tilt", finite("max_tilt", self.max_tilt, 0.0, math.radians(89.0), strict=True,
+                                                    unit="rad (< 89°)"))
 
     @classmethod
     def plain(cls, **changes) -> "SE3Gains":
@@ -145,11 +138,9 @@ class SE3Integrals:
     def __post_init__(self) -> None:
         object.__setattr__(self, "world", _frozen_pair("world", self.world))
         object.__setattr__(self, "body", _frozen_pair("body", self.body))
-        _check_number("mass_difference", self.mass_difference, -math.inf, what=" kg")
-        object.__setattr__(self, "mass_difference", float(self.mass_difference))
+        object.__setattr__(self, "mass_difference", finite("mass_difference", self.mass_difference, unit="kg"))
         if self.t is not None:
-            _check_number("t", self.t, -math.inf, what=" s (or None)")
-            object.__setattr__(self, "t", float(self.t))
+            object.__setattr__(self, "t", finite("t", self.t, unit="s (or None)"))
 
     def __eq__(self, other) -> bool:
         if not isinstance(other, SE3Integrals):
@@ -210,7 +201,7 @@ def attitude_command(
     state (13,) validated; yaw ψ [rad], yaw_rate ψ̇ [rad/s], jerk j [m/s³] of the reference;
     kq (3,) attitude gains [1/s]; mass [kg] M of the specific thrust c = ‖F_d‖/M in the jerk
     feed-forward (default: the vehicle's mass). Thrust F_d·z_b and rates are clipped to the
-    vehicle's limits; a non-finite result becomes the hover command.
+    vehicle's limits; a non-finite result becomes the hover command (status "fallback").
     """
     R = quat_to_rot(state[3:7])
     f = np.asarray(force, dtype=np.float64)
@@ -232,13 +223,14 @@ def attitude_command(
     thrust = float(f @ R[:, 2])
     lim = np.array([vehicle.omega_xy_max, vehicle.omega_xy_max, vehicle.omega_z_max])
     if not (math.isfinite(thrust) and np.all(np.isfinite(rates))):
-        return hover_command(vehicle)
+        return hover_command(vehicle, FALLBACK)
     return Command(float(np.clip(thrust, vehicle.thrust_min, vehicle.thrust_max)), np.clip(rates, -lim, lim))
 
 
-def hover_command(vehicle: VehicleParams) -> Command:
-    """m g (clipped to the thrust range) and zero rates: the safe command."""
-    return Command(float(np.clip(vehicle.hover_thrust, vehicle.thrust_min, vehicle.thrust_max)), np.zeros(3))
+def hover_command(vehicle: VehicleParams, status: str = OK) -> Command:
+    """m g (clipped to the thrust range) and zero rates: the safe command, with `status`."""
+    return Command(float(np.clip(vehicle.hover_thrust, vehicle.thrust_min, vehicle.thrust_max)), np.zeros(3),
+                   status)
 
 
 class SE3Controller:
@@ -248,8 +240,15 @@ class SE3Controller:
     state is `integrals` (an `SE3Integrals`, replaced every period), zeroed by `reset`. The
     first period after a reset (or construction) does not integrate, nor does a period whose
     dt = t − t_last is not a finite number > 0. `SE3Gains.plain()` gives the controller without
-    them. With `safe_mode`, an invalid state (NaN, non-unit quaternion) gives the hover command
-    (and leaves the integrals alone) instead of a ValueError.
+    them.
+
+    Hostile input (docs/decisions.md, "Hostile input"): without `safe_mode` a state that is not
+    13 finite numbers with a unit quaternion, a non-finite t, or a reference that gives NaN/inf
+    is a ValueError naming it. With `safe_mode` the command's `status` says what flew:
+    "invalid_state" (state or t unusable: hover thrust, zero rates), "repaired" (a non-unit
+    nonzero quaternion normalised, then flown as usual), "invalid_reference" (`hold`: the PD
+    position loop to the position and heading where the reference was lost, until it is finite
+    again), "fallback" (a non-finite result: hover). None of these integrates.
     """
 
     name = "se3"
@@ -263,6 +262,7 @@ class SE3Controller:
         self.safe_mode = safe_mode
         self._kp, self._kv, self._kq = self.gains.kp, self.gains.kv, self.gains.kq
         self._integrals = SE3Integrals()
+        self._hold: tuple[np.ndarray, float] | None = None  # (position, heading) held without a reference
 
     @property
     def integrals(self) -> SE3Integrals:
@@ -277,6 +277,7 @@ class SE3Controller:
     def reset(self, state: np.ndarray | None = None, t: float = 0.0) -> None:
         """Zero the integrals and the mass difference; the next step does not integrate."""
         self._integrals = SE3Integrals()
+        self._hold = None
 
     def desired_acceleration(self, state: np.ndarray, ref) -> np.ndarray:
         """a_d = a_ref + K_p e_p + K_v e_v [m/s²] from row 0 of a ReferenceSample.
@@ -292,13 +293,17 @@ class SE3Controller:
         """One control period at time t [s]: F_d from the position loop, then `attitude_command`.
 
         The force uses the integrals so far; they are updated afterwards for the next period.
+        Hostile input and the command's status: the class docstring.
         """
-        x = validated(state, self.safe_mode)
-        if x is None:
-            return hover_command(self.vehicle)
-        t = float(t)
-        ref = trajectory.sample(t, mass=self.vehicle.mass, gravity=self.vehicle.gravity)
+        t = check_time(t, self.safe_mode)
+        x, status = screen_state(state, self.safe_mode)
+        if t is None or x is None:
+            return hover_command(self.vehicle, INVALID_STATE)
         v = self.vehicle
+        ref = sample_reference(trajectory, t, _REFERENCE_COLUMNS, self.safe_mode, mass=v.mass, gravity=v.gravity)
+        if ref is None:
+            return self.hold(x)
+        self._hold = None
         integ = self._integrals
         mass = self._total_mass(integ)
         force = mass * (self.desired_acceleration(x, ref) + v.gravity * _E_Z)
@@ -309,7 +314,21 @@ class SE3Controller:
         cmd = attitude_command(v, x, force, float(ref.yaw[0]), float(ref.yaw_rate[0]), ref.j[0],
                                self._kq, self.gains.max_tilt, mass=mass)
         self._integrals = self._integrate(integ, t, ref.p[0] - x[0:3], psi)
-        return cmd
+        return cmd.with_status(worse(cmd.status, status))
+
+    def hold(self, state: np.ndarray) -> Command:
+        """The command without a usable reference (status "invalid_reference"): the PD position
+        loop (no integrals, the model mass) to a stop at the position and heading of the first
+        such period, until `step` gets a finite reference again (or `reset`). state (13,) valid."""
+        x = np.asarray(state, dtype=np.float64)
+        if self._hold is None:
+            self._hold = (x[0:3].copy(), _heading(quat_to_rot(x[3:7])))
+        p, psi = self._hold
+        v = self.vehicle
+        acc = self._kp * (p - x[0:3]) - self._kv * x[7:10]
+        cmd = attitude_command(v, x, v.mass * (acc + v.gravity * _E_Z), psi, 0.0, np.zeros(3), self._kq,
+                               self.gains.max_tilt)
+        return cmd.with_status(INVALID_REFERENCE)
 
     def _integrate(self, integ: SE3Integrals, t: float, e_p: np.ndarray, psi: float) -> SE3Integrals:
         """The integrals after a period at time t with position error e_p (world) and heading ψ."""

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from .. import tomlfile
 from ..io import atomic_path
+from ..validation import Params
 from ..vehicle import VehicleParams
 from .thrust import ThrustMap
 
@@ -29,7 +30,7 @@ _CALIBRATION = ("hover_throttle", "rotor_constant", "rotor_speed_max")
 
 
 @dataclass(frozen=True)
-class Airframe:
+class Airframe(Params):
     """What the bridge needs to know of the vehicle it flies."""
 
     vehicle: VehicleParams = field(default_factory=VehicleParams.paper_sim)  # the controller's model and limits
@@ -93,6 +94,14 @@ class Airframe:
         lines += tomlfile.table("vehicle", self.vehicle)
         lines += tomlfile.table("thrust_map", self.thrust_map)
         return "\n".join(lines).lstrip("\n") + "\n"
+
+    def to_toml(self) -> str:
+        return self.dumps()
+
+    def to_dict(self) -> dict:
+        import tomllib
+
+        return tomllib.loads(self.dumps())
 
     def save(self, path: str | Path) -> None:
         with atomic_path(path) as tmp:

@@ -39,8 +39,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from ..command import Command
 from ..reference.leadin import LeadIn
-from ..sim.flight import FlightLog
-from ..validation import finite, flag
+from ..sim.flight import FlightLog, status_code
+from ..validation import Params, finite, flag
 from . import frames
 from .airframe import Airframe
 from .link import Estimate, MavlinkLink
@@ -56,7 +56,7 @@ class BridgeError(ConnectionError):
 
 
 @dataclass(frozen=True)
-class BridgeConfig:
+class BridgeConfig(Params):
     """How the bridge talks to the vehicle (module docstring)."""
 
     period: float = 0.01  # s, the control period (100 Hz)
@@ -216,7 +216,8 @@ class OffboardBridge:
         hover = Command(self.airframe.vehicle.hover_thrust, np.zeros(3))
 
         rows = {k: np.full(s, np.nan) for k, s in (("state", (n, 13)), ("command", (n, 4)), ("compute", n),
-                                                   ("missed", n), ("age", n), ("ess", n), ("lam", n))}
+                                                   ("missed", n), ("age", n), ("ess", n), ("lam", n),
+                                                   ("status", n))}
         count, outcome, misses, stale = 0, "completed", 0, 0
         wall0 = time.perf_counter()
         bar = None
@@ -288,13 +289,16 @@ class OffboardBridge:
                     rows["state"][k] = e.state
                 self.send(cmd)
                 rows["command"][k] = cmd.as_array()
+                rows["status"][k] = status_code(cmd)
                 rows["ess"][k] = _scalar(getattr(controller, "last_ess", None))
                 rows["lam"][k] = _scalar(getattr(controller, "last_lambda", None))
                 count = k + 1
                 if bar is not None:
                     bar.update(1)
-        except KeyboardInterrupt:
-            outcome = "interrupted (Ctrl-C)"
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM under the CLI (`interrupt.Terminated`)
+            from ..interrupt import Terminated
+
+            outcome = "terminated (SIGTERM)" if isinstance(exc, Terminated) else "interrupted (Ctrl-C)"
         finally:
             if bar is not None:
                 bar.close()
@@ -324,6 +328,7 @@ class OffboardBridge:
             period=float(trajectory.period), diverged=False, wall_time=time.perf_counter() - wall0, collisions=0,
             control_period=c.period, ess=rows["ess"][:k], temperature=rows["lam"][:k],
             deadline_missed=rows["missed"][:k], estimate_age=rows["age"][:k], lead_in=ref.lead, outcome=outcome,
+            status=rows["status"][:k],
             estimated=np.asarray(known, dtype=np.float64), provenance=self._provenance(controller, trajectory, loops),
         )
 

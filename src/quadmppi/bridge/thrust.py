@@ -23,15 +23,14 @@ speed ω_max [rad/s] (T_max = k_f ω_max²).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
-from ..validation import finite, flag
+from ..validation import Params, finite, flag
 
 
 @dataclass(frozen=True)
-class ThrustMap:
+class ThrustMap(Params):
     """Collective thrust ↔ normalised thrust setpoint (module docstring)."""
 
     rotor_thrust_max: float = 19.0  # N, one rotor at throttle 1 and voltage_reference (Table I's T_max)
@@ -50,8 +49,6 @@ class ThrustMap:
         finite("voltage_reference", self.voltage_reference, 0.0, strict=True, unit="V")
         finite("max_compensation", self.max_compensation, 1.0, 3.0)
 
-    def replace(self, **changes) -> "ThrustMap":
-        return dataclasses.replace(self, **changes)
 
     @classmethod
     def calibrated(cls, *, hover_throttle: float | None = None, mass: float | None = None,

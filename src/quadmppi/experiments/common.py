@@ -7,17 +7,20 @@ CONTROLLERS = ("mppi", "mpc", "se3", "se3-plain")
 TABLE3_CONTROLLERS = ("mppi", "mpc", "se3")  # the paper's three
 
 
-def make_controller(name: str, vehicle=None, K: int | None = None, seed: int = 0, config: str = "default", scene=None):
-    """A controller by name: "mppi" (config "default" or "paper"), "mpc", "se3" (with MRS's
-    integrators and mass estimator) or "se3-plain" (without them).
+def make_controller(name: str, vehicle=None, K: int | None = None, seed: int = 0, config="default", scene=None):
+    """A controller by name: "mppi" (config "default", "paper" or an `MPPIConfig`, e.g. from a
+    file), "mpc", "se3" (with MRS's integrators and mass estimator) or "se3-plain" (without them).
 
     MPPI's "default" with a scene is the obstacle configuration (`obstacles.obstacle_config`:
-    the 1.5 s horizon and K = 8192), the one the obstacle experiments fly."""
+    the 1.5 s horizon and K = 8192), the one the obstacle experiments fly; a given `MPPIConfig`
+    is flown as it is (with `seed`, and `K` when given)."""
     import quadmppi as qm
 
     veh = vehicle or qm.VehicleParams.paper_sim()
     if name == "mppi":
-        if config == "paper":
+        if isinstance(config, qm.MPPIConfig):
+            cfg = config
+        elif config == "paper":
             cfg = qm.MPPIConfig.paper()
         elif scene is not None:
             from .obstacles import obstacle_config

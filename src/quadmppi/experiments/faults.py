@@ -41,17 +41,19 @@ class FaultRun:
         return asdict(self)
 
 
-def make_controller(name: str, plant, seed: int = 0, vehicle=None):
-    """The controller `name` (CONTROLLERS) for a flight on `plant` (module docstring)."""
+def make_controller(name: str, plant, seed: int = 0, vehicle=None, config=None):
+    """The controller `name` (CONTROLLERS) for a flight on `plant` (module docstring); MPPI's
+    configuration is `config` (default `MPPIConfig()`) with `seed`."""
     import quadmppi as qm
     from . import common
 
     veh = vehicle or qm.VehicleParams.paper_sim()
+    base = (config or qm.MPPIConfig()).replace(seed=seed)
     if name == "mppi":
-        cfg = qm.MPPIConfig(seed=seed, command_delay=plant.command_delay, estimate_delay=plant.estimator.latency)
+        cfg = base.replace(command_delay=plant.command_delay, estimate_delay=plant.estimator.latency)
         return qm.MPPIController(veh, cfg)
     if name == "mppi-plain":
-        return qm.MPPIController(veh, qm.MPPIConfig(seed=seed, disturbance_observer=False, delay_compensation=False))
+        return qm.MPPIController(veh, base.replace(disturbance_observer=False, delay_compensation=False))
     if name in ("se3", "se3-plain"):
         return common.make_controller(name, vehicle=veh)
     raise ValueError(f"controller = {name!r}: expected one of {', '.join(CONTROLLERS)}")
@@ -69,11 +71,11 @@ def truth(log, vehicle, plant) -> tuple[np.ndarray, np.ndarray]:
     return eta, log.plant_force - model_drag
 
 
-def fly_fault(fault: str, plant, trajectory: str, controller: str, loops: int = 3, seed: int = 0):
+def fly_fault(fault: str, plant, trajectory: str, controller: str, loops: int = 3, seed: int = 0, config=None):
     """Fly one cell of the suite; returns (FaultRun, FlightLog)."""
     import quadmppi as qm
 
-    ctrl = make_controller(controller, plant, seed=seed)
+    ctrl = make_controller(controller, plant, seed=seed, config=config)
     traj = qm.trajectories.get(trajectory)
     log = qm.sim.fly(ctrl, traj, loops=loops, seed=seed, plant=plant)
     m = log.metrics()
@@ -94,8 +96,10 @@ def fly_fault(fault: str, plant, trajectory: str, controller: str, loops: int = 
 
 
 def run_faults(faults=None, trajectories=None, controllers=DEFAULT_CONTROLLERS, loops: int = 3, seed: int = 0,
-               progress: bool = False) -> list[FaultRun]:
-    """The suite over `faults` (preset names or fault files; default every preset)."""
+               progress: bool = False, config=None, store=None) -> list[FaultRun]:
+    """The suite over `faults` (preset names or fault files; default every preset); MPPI flies
+    `config` (default `MPPIConfig()`). store: a `checkpoint.RunStore` — each finished run is
+    checkpointed there, and one it holds (resume) is loaded instead of flown."""
     import quadmppi as qm
     from ..sim import faults as fl
 
@@ -109,8 +113,21 @@ def run_faults(faults=None, trajectories=None, controllers=DEFAULT_CONTROLLERS, 
     from .common import run_each
 
     cells = [(f, p, t, c) for f, p in specs for t in names for c in controllers]
-    return run_each(cells, lambda cell: fly_fault(*cell, loops=loops, seed=seed)[0], progress, desc="faults",
-                    label=lambda cell: f"{cell[0]} {cell[2]} {cell[3]}")
+    keys = [f"{i}--{t}--{c}" for i in range(len(specs)) for t in names for c in controllers]  # a file's name: anything
+
+    def run(item) -> FaultRun:
+        key, cell = item
+        if store is not None and store.done(key):
+            return FaultRun(**store.get(key)[0])
+        r = fly_fault(*cell, loops=loops, seed=seed, config=config)[0]
+        if store is not None:
+            store.put(key, r.as_dict())
+        return r
+
+    if store is not None:
+        store.begin(keys)
+    return run_each(list(zip(keys, cells)), run, progress, desc="faults",
+                    label=lambda item: f"{item[1][0]} {item[1][2]} {item[1][3]}")
 
 
 def format_table(runs: list[FaultRun]) -> str:

@@ -262,3 +262,47 @@ def write_figures(scene, log, snapshot, c_obs: float, out) -> list:
         animate_scene(scene, log, p)
         paths.append(p)
     return paths
+
+
+def snapshot_arrays(snapshot) -> dict | None:
+    """A `run_scene` snapshot as named arrays (for a checkpoint, `snapshot_from_arrays`); None for none."""
+    if snapshot is None:
+        return None
+    t, paths, costs, guides, guide_path = snapshot
+    out = {"t": np.asarray(t), "paths": np.asarray(paths), "costs": np.asarray(costs),
+           "guide_names": np.asarray([g[0] for g in guides], dtype=str)}
+    if guides:
+        out["guide_paths"] = np.stack([np.asarray(g[1]) for g in guides])
+    if guide_path is not None:
+        out["guide_path"] = np.asarray(guide_path)
+    return out
+
+
+def snapshot_from_arrays(arrays: dict | None):
+    """The snapshot tuple of `snapshot_arrays`' output."""
+    if arrays is None:
+        return None
+    names = [str(n) for n in arrays["guide_names"]]
+    guides = [(n, arrays["guide_paths"][i]) for i, n in enumerate(names)]
+    return (arrays["t"].item(), arrays["paths"], arrays["costs"], guides, arrays.get("guide_path"))
+
+
+def run_scenes(scenes, loops: float, seed: int = 0, progress: bool = True, config=None, store=None) -> list:
+    """`run_scene` for each scene; returns [(ObstacleRun, FlightLog, snapshot)]. store: a
+    `checkpoint.RunStore` — each finished scene is checkpointed there (its run, log and snapshot),
+    and one it holds (resume) is loaded instead of flown. Scenes are keyed by their position."""
+    keys = [f"{i}--{sc.name}" if "/" not in sc.name and not sc.name.startswith(".") else str(i)
+            for i, sc in enumerate(scenes)]
+    if store is not None:
+        store.begin(keys)
+    out = []
+    for key, sc in zip(keys, scenes):
+        if store is not None and store.done(key):
+            rec, log, arrays = store.get(key, log=True, arrays=store.has_arrays(key))
+            out.append((ObstacleRun(**rec), log, snapshot_from_arrays(arrays)))
+            continue
+        run, log, snap = run_scene(sc, loops, seed=seed, progress=sc.name if progress else False, config=config)
+        if store is not None:
+            store.put(key, run.as_dict(), log=log, arrays=snapshot_arrays(snap))
+        out.append((run, log, snap))
+    return out

@@ -18,24 +18,44 @@ PAPER = {
 }
 
 
-def run_table3(loops: int = 20, controllers=TABLE3_CONTROLLERS, trajectories=None, progress: bool = True, seed: int = 0):
-    """Fly every controller on every trajectory; returns (rows, logs).
+def run_table3(loops: int = 20, controllers=TABLE3_CONTROLLERS, trajectories=None, progress: bool = True, seed: int = 0,
+               store=None, config=None):
+    """Fly every controller on every trajectory; returns (rows, logs). config: MPPI's
+    `MPPIConfig` (default: the tuned default), flown with `seed`.
 
     rows: [{"trajectory", "v_max", "a_max", "results": {ctrl: {"mean", "std", "max", "diverged"}}}]
     with v_max, a_max measured on our trajectory; logs: {(trajectory, controller): FlightLog}.
+    Each run gets a controller of its own (built fresh: a run does not depend on which ran
+    before it). store: a `checkpoint.RunStore` — each finished run is checkpointed there, and
+    one it holds (resume) is loaded instead of flown.
     """
     import quadmppi as qm
 
     names = list(trajectories or qm.trajectories.NAMES)
     for n in names:
         qm.trajectories.get(n)  # a clear error before any flight
-    ctrls = {c: make_controller(c, seed=seed) for c in controllers}
+    controllers = list(controllers)
+
+    def build(c):
+        return make_controller(c, seed=seed, **({"config": config} if config is not None and c == "mppi" else {}))
+
+    for c in controllers:
+        build(c)  # a clear error (and MPPI's kernels compiled) before any flight
+    if store is not None:
+        store.begin(f"{n}--{c}" for n in names for c in controllers)
     rows, logs = [], {}
     for n in names:
         traj = qm.trajectories.get(n)
         row = {"trajectory": n, "v_max": traj.max_speed(), "a_max": traj.max_accel(), "results": {}}
-        for c, ctrl in ctrls.items():
-            log = qm.sim.fly(ctrl, traj, loops=loops, seed=seed, progress=f"{c:>4s} {n}" if progress else False)
+        for c in controllers:
+            key = f"{n}--{c}"
+            if store is not None and store.done(key):
+                log = store.get(key, log=True)[1]
+            else:
+                log = qm.sim.fly(build(c), traj, loops=loops, seed=seed,
+                                 progress=f"{c:>4s} {n}" if progress else False)
+                if store is not None:
+                    store.put(key, {"trajectory": n, "controller": c}, log=log)
             m = log.metrics()
             row["results"][c] = {"mean": m["error_mean_m"], "std": m["error_std_m"], "max": m["error_max_m"],
                                  "diverged": m["diverged"], "iteration_ms_p99": m["iteration_ms"]["p99"]}

@@ -1,12 +1,10 @@
 """MPPI parameters: the paper's Table II and the tuned default."""
 from __future__ import annotations
 
-import dataclasses
-import math
 from dataclasses import dataclass, field
 
 from ..planning.params import GuideParams
-from ..validation import finite, flag
+from ..validation import Params, choice, finite, flag, instance, integer, names, vector
 from .observer import ObserverParams
 
 QUAT_METRICS = ("approx", "angle")  # eq. 21, eq. 19
@@ -22,20 +20,8 @@ def _planner() -> GuideParams:
     return GuideParams(deviation_penalty=5.0)
 
 
-def _vec(name: str, value, n: int, positive: bool = False) -> tuple[float, ...]:
-    try:
-        v = tuple(float(x) for x in value)
-    except TypeError:
-        raise ValueError(f"{name} = {value!r}: must be a sequence of {n} numbers") from None
-    if len(v) != n or not all(math.isfinite(x) for x in v):
-        raise ValueError(f"{name} = {value!r}: must be {n} finite numbers")
-    if any(x < 0 or (positive and x == 0) for x in v):
-        raise ValueError(f"{name} = {value!r}: entries must be {'> 0' if positive else '>= 0'}")
-    return v
-
-
 @dataclass(frozen=True)
-class MPPIConfig:
+class MPPIConfig(Params):
     """Parameters of the MPPI controller (Alg. 1, eqs. 1–5, 16–22, Sec. IV-B).
 
     `MPPIConfig.paper()` is Table II exactly; `MPPIConfig()` is the configuration that
@@ -83,75 +69,46 @@ class MPPIConfig:
     delay_compensation: bool = True  # plan from the state predicted through the commands still in flight
     command_delay: float = 0.0  # s, known delay from `step` returning to the command acting on the vehicle
     estimate_delay: float = 0.0  # s, known age of the state estimate when `step` receives it
-    # step's time budget [s]: when the iteration takes longer (a stalled core, a loaded machine) its late
-    # result is dropped and the previous nominal advanced in time is returned (`planned`), the miss counted.
+    # step's time budget [s]: when the iteration takes longer (a stalled core, a loaded machine) the previous
+    # nominal advanced in time is returned (`planned`), the miss counted; the late result is the next plan.
     # None: no budget, so that a seeded run is the same on any machine (a deadline makes results timing-dependent).
     deadline: float | None = None
 
     def __post_init__(self) -> None:
-        for name, lo in (("K", 1), ("N", 1)):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-                raise ValueError(f"{name} = {v!r}: must be an integer >= {lo}")
-        if self.K > 1 << 24:
-            raise ValueError(f"K = {self.K}: must be <= {1 << 24}")
+        def put(name, v):
+            object.__setattr__(self, name, v)
+
+        put("K", integer("K", self.K, 1, 1 << 24))
+        put("N", integer("N", self.N, 1))
         for name in ("dt", "control_period", "lam"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
+            put(name, finite(name, getattr(self, name), lo=0.0, strict=True, unit="" if name == "lam" else "s"))
         if self.control_period > self.dt:
             raise ValueError(f"control_period = {self.control_period}: must be <= dt = {self.dt}")
-        for name in ("c_p", "c_v", "c_q", "c_w", "c_obs", "obstacle_margin"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} = {v!r}: must be a finite number >= 0")
-        object.__setattr__(self, "sigma", _vec("sigma", self.sigma, 4))
-        object.__setattr__(self, "R", _vec("R", self.R, 4))
-        object.__setattr__(self, "R_delta", _vec("R_delta", self.R_delta, 4))
-        for name in ("c_clear", "clearance_margin", "guide_clearance", "track_deviation"):
-            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0))
-        object.__setattr__(self, "field_resolution", finite("field_resolution", self.field_resolution, lo=0.01,
-                                                            hi=1.0, unit="m"))
-        if isinstance(self.guides, str) or not all(isinstance(g, str) for g in self.guides):
-            raise ValueError(f"guides = {self.guides!r}: must be a sequence of names from {', '.join(GUIDES)}")
-        object.__setattr__(self, "guides", tuple(self.guides))
-        for g in self.guides:
-            if g not in GUIDES:
-                raise ValueError(f"guides = {self.guides!r}: unknown guide {g!r}; expected names from {', '.join(GUIDES)}")
-        if len(set(self.guides)) != len(self.guides):
-            raise ValueError(f"guides = {self.guides!r}: a guide is named twice")
-        gr = self.guide_rollouts
-        if not isinstance(gr, int) or isinstance(gr, bool) or gr < 1:
-            raise ValueError(f"guide_rollouts = {gr!r}: must be an integer >= 1")
-        flag("guide_correction", self.guide_correction)
-        flag("global_guide", self.global_guide)
-        flag("track_guide", self.track_guide)
-        flag("adaptive_lambda", self.adaptive_lambda)
-        object.__setattr__(self, "ess_target", finite("ess_target", self.ess_target, lo=0.0, hi=1.0, strict=True))
-        try:
-            lr = tuple(float(v) for v in self.lam_range)
-        except (TypeError, ValueError):
-            raise ValueError(f"lam_range = {self.lam_range!r}: must be two numbers 0 < min <= max") from None
-        if len(lr) != 2 or not all(math.isfinite(v) and v > 0 for v in lr) or lr[0] > lr[1]:
-            raise ValueError(f"lam_range = {self.lam_range!r}: must be two finite numbers 0 < min <= max")
-        object.__setattr__(self, "lam_range", lr)
+        for name in ("c_p", "c_v", "c_q", "c_w", "c_obs", "obstacle_margin", "c_clear", "clearance_margin",
+                     "guide_clearance", "track_deviation"):
+            put(name, finite(name, getattr(self, name), lo=0.0))
+        for name in ("sigma", "R", "R_delta"):
+            put(name, vector(name, getattr(self, name), 4, lo=0.0))
+        put("field_resolution", finite("field_resolution", self.field_resolution, lo=0.01, hi=1.0, unit="m"))
+        put("guides", names("guides", self.guides, GUIDES))
+        put("guide_rollouts", integer("guide_rollouts", self.guide_rollouts, 1))
+        for name in ("guide_correction", "global_guide", "track_guide", "adaptive_lambda", "disturbance_observer",
+                     "delay_compensation"):
+            flag(name, getattr(self, name))
+        put("ess_target", finite("ess_target", self.ess_target, lo=0.0, hi=1.0, strict=True))
+        put("lam_range", vector("lam_range", self.lam_range, 2, lo=0.0, strict=True))
+        if self.lam_range[0] > self.lam_range[1]:
+            raise ValueError(f"lam_range = {self.lam_range!r}: must be two numbers 0 < min <= max")
         for name, allowed in (("quat_metric", QUAT_METRICS), ("input_cost", INPUT_COSTS), ("tail", TAILS),
                               ("collision_check", COLLISION_CHECKS)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{name} = {getattr(self, name)!r}: expected one of {', '.join(allowed)}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed = {self.seed!r}: must be an integer >= 0")
-        flag("disturbance_observer", self.disturbance_observer)
-        flag("delay_compensation", self.delay_compensation)
-        if not isinstance(self.planner, GuideParams):
-            raise ValueError(f"planner = {self.planner!r}: must be a quadmppi.planning.GuideParams")
-        if not isinstance(self.observer, ObserverParams):
-            raise ValueError(f"observer = {self.observer!r}: must be an ObserverParams")
+            choice(name, getattr(self, name), allowed)
+        put("seed", integer("seed", self.seed, 0))
+        instance("planner", self.planner, GuideParams)
+        instance("observer", self.observer, ObserverParams)
         for name in ("command_delay", "estimate_delay"):
-            object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, hi=0.5, unit="s"))
+            put(name, finite(name, getattr(self, name), lo=0.0, hi=0.5, unit="s"))
         if self.deadline is not None:
-            object.__setattr__(self, "deadline", finite("deadline", self.deadline, lo=0.0, hi=1.0, strict=True,
-                                                        unit="s (or None: no budget)"))
+            put("deadline", finite("deadline", self.deadline, lo=0.0, hi=1.0, strict=True, unit="s (or None: no budget)"))
 
     @classmethod
     def paper(cls) -> "MPPIConfig":
@@ -160,9 +117,6 @@ class MPPIConfig:
         obstacles (the indicator on the exact primitives, no guides, no global guide)."""
         return cls(dt=0.1, lam=1e-4, c_p=400.0, input_cost="absolute", tail="hold", disturbance_observer=False,
                    delay_compensation=False, c_clear=0.0, collision_check="exact", guides=(), global_guide=False)
-
-    def replace(self, **changes) -> "MPPIConfig":
-        return dataclasses.replace(self, **changes)
 
     @property
     def horizon(self) -> float:

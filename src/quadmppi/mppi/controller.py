@@ -10,7 +10,8 @@ import time
 import numpy as np
 from numba import njit
 
-from ..command import Command, validated
+from ..command import (DEADLINE, FALLBACK, INVALID_REFERENCE, INVALID_STATE, OK, Command, check_time,
+                       sample_reference, screen_state, worse)
 from ..model.dynamics import P_ETA, feasible_input
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
@@ -47,6 +48,17 @@ class MPPIController:
     4. update the nominal (eq. 5) and return its first input made feasible (eqs. 13–15) and
        limited to the vehicle's thrust and rate limits.
     `MPPIConfig(disturbance_observer=False, delay_compensation=False)` leaves out stage 1.
+
+    Hostile input (docs/decisions.md, "Hostile input"): without `safe_mode` a state that is not
+    13 finite numbers with a unit quaternion, a non-finite t, or a reference that gives NaN/inf
+    is a ValueError naming it. With `safe_mode` `step` never raises for them and its command's
+    `status` says what flew: "invalid_state" (the state or t unusable: the last plan at t while
+    its horizon lasts, made feasible without the state's rates, else hover thrust with zero
+    rates), "repaired" (a non-unit nonzero quaternion normalised, then flown as usual),
+    "invalid_reference" (the last plan while its horizon lasts, then the optimiser flies a hold
+    at the position and heading where the reference was lost, until it is finite again),
+    "deadline" (a late iteration: `planned`), "fallback" (a non-finite result: hover). Every
+    command is finite and within the thrust and rate limits, whatever the state.
     """
 
     name = "mppi"
@@ -131,8 +143,9 @@ class MPPIController:
         self._base = np.zeros((c.N, 4))
         self.last_ess = float("nan")
         self.last_lambda = float("nan")
-        self.last_missed = False  # the last step overran `config.deadline` (its late result dropped)
+        self.last_missed = False  # the last step overran `config.deadline` (it returned `planned`)
         self.deadline_misses = 0  # steps that did, since the last `reset`
+        self._hold: _Hover | None = None  # the hold flown while the reference gives NaN/inf (safe_mode)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
         self.state = self._initial_state(0.0)
         self._cuda = None  # backend "cuda": the rollouts and eq. 5 on the GPU (mppi/cuda.py)
@@ -150,6 +163,7 @@ class MPPIController:
         self.state = self._initial_state(float(t) + self._lead)
         self.last_missed = False
         self.deadline_misses = 0
+        self._hold = None
         self._lam = float(self.config.lam)
         self._P[:] = self._P0
         self._history.reset(self._hover)
@@ -158,19 +172,35 @@ class MPPIController:
                                  None)
 
     def step(self, t: float, state: np.ndarray, trajectory) -> Command:
-        """One control period: Alg. 1 lines 4–19 at time t [s] from the state estimate."""
+        """One control period: Alg. 1 lines 4–19 at time t [s] from the state estimate (hostile
+        input and the command's status: the class docstring)."""
         started = time.perf_counter()
         self.last_missed = False
-        x = validated(state, self.safe_mode)
-        if x is None:
-            return self._safe_command()
-        c = self.config
+        t = check_time(t, self.safe_mode)
+        x, status = screen_state(state, self.safe_mode)
+        if t is None or x is None:
+            return self._sent(t, self._lost_state(t))
         estimate = x
-        x, t_plan = self._start_state(float(t), x)
+        x, t_plan = self._start_state(t, x)
         times = t_plan + self._offsets
-        repaired = self._tracked(trajectory, float(t))
-        tracked = self._dead_ends(trajectory, repaired) if c.track_guide else trajectory
-        ref = tracked.sample(times, mass=self.vehicle.mass)
+        refs = self._references(trajectory, t, times)
+        if refs is None:  # safe_mode: the reference gave NaN/inf
+            if self._hold is None and self._plan_covers(t):
+                return self._sent(t, self.planned(t, estimate).with_status(INVALID_REFERENCE))
+            if self._hold is None:
+                self._hold = _Hover(self.vehicle.hover_thrust, estimate[0:3], _heading(estimate[3:7]))
+            refs = self._references(self._hold, t, times)
+            status = INVALID_REFERENCE
+        else:
+            self._hold = None
+        return self._sent(t, self._iterate(started, t, x, estimate, t_plan, refs, status))
+
+    def _iterate(self, started: float, t: float, x: np.ndarray, estimate: np.ndarray, t_plan: float,
+                 refs: tuple, status: str) -> Command:
+        """Alg. 1 lines 5–19 from the start state x at t_plan on the sampled references
+        (`_references`); the command, with `status` or a worse one."""
+        c = self.config
+        ref, orig, guide = refs
         ref_u = np.column_stack([ref.thrust / self._P[P_ETA], ref.body_rates])[: c.N]
         nominal = self._resample(self.state, t_plan, ref_u)
         if c.input_cost == "absolute":
@@ -185,8 +215,6 @@ class MPPIController:
         means = self._means
         means[0] = nominal
         if self._policies.shape[0]:
-            orig = ref if tracked is trajectory else trajectory.sample(times, mass=self.vehicle.mass)
-            guide = ref if repaired is tracked else repaired.sample(times, mass=self.vehicle.mass)
             guide_sequences(self._P, x, self._policies, orig.state, orig.a, orig.yaw, guide.state, guide.a,
                             self._lo, self._hi, c.dt, means[1:])
         if self._cuda is not None:
@@ -212,35 +240,35 @@ class MPPIController:
         else:
             weighted_sum(self._weights, self._noise, self._delta)
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
-        if c.deadline is not None and time.perf_counter() - started > c.deadline:
-            # late: the previous nominal advanced in time flies this period; the next step re-samples it
+        late = c.deadline is not None and time.perf_counter() - started > c.deadline
+        nominal += self._delta
+        np.clip(nominal, self._lo, self._hi, out=nominal)
+        if not np.all(np.isfinite(nominal)):  # a non-finite update is dropped: the last plan flies
+            return self.planned(t, estimate).with_status(worse(status, FALLBACK, DEADLINE if late else OK))
+        if late:
+            # The command was due at the deadline, before this result: the previous nominal advanced
+            # in time flies this period (what a real-time loop sends then). The late result is still
+            # the newest plan (its times are absolute), so it replaces the old one from the next step
+            # on: under a sustained overload the plan keeps advancing instead of going stale.
             self.last_missed = True
             self.deadline_misses += 1
             cmd = self.planned(t, estimate)
-            self._history.push(float(t), cmd.as_array())
-            return cmd
-        nominal += self._delta
-        np.clip(nominal, self._lo, self._hi, out=nominal)
-        cmd = self._output(x, nominal[0])
-        self._history.push(float(t), cmd.as_array())
+            self.state = MPPIState(nominal, t_plan, self._plan_input(self.state, t), self.state.iteration + 1)
+            return cmd.with_status(worse(cmd.status, status))
         self.state = MPPIState(nominal, t_plan, nominal[0].copy(), self.state.iteration + 1)
-        return cmd
+        return self._output(x, nominal[0], status)
 
     def planned(self, t: float, state: np.ndarray) -> Command:
         """The command the last nominal sequence plans for time t [s] (a missed deadline's
-        command): u_nom interpolated at t + lead (Sec. IV-B, held beyond its end), made feasible
-        at `state`'s body rates and limited. Reads only the last `MPPIState`, so it may be called
-        while `step` runs on another thread."""
-        s = self.state
-        x = validated(state, True)
-        if x is None:
-            return self._safe_command()
-        c = self.config
-        j = (float(t) + self._lead - s.t) / c.dt
-        i = int(min(max(math.floor(j), 0), c.N - 1))
-        w = min(max(j - i, 0.0), 1.0) if i + 1 < c.N else 0.0
-        u = s.nominal[i] * (1.0 - w) + s.nominal[min(i + 1, c.N - 1)] * w
-        return self._output(x, u)
+        command, status "deadline"): u_nom interpolated at t + lead (Sec. IV-B, held beyond its
+        end), made feasible at `state`'s body rates and limited. An unusable state or t gives
+        `_lost_state` (status "invalid_state"). Reads only the last `MPPIState`, so it may be
+        called while `step` runs on another thread."""
+        t = check_time(t, True)
+        x, status = screen_state(state, True)
+        if t is None or x is None:
+            return self._lost_state(t)
+        return self._output(x, self._plan_input(self.state, t), worse(status, DEADLINE))
 
     def prepare(self, trajectory, t: float = 0.0) -> None:
         """Before a flight along `trajectory` from time t [s]: let the global guide plan the
@@ -279,6 +307,60 @@ class MPPIController:
             self._service = None
 
     # -- internals --------------------------------------------------------------------
+    def _references(self, trajectory, t: float, times: np.ndarray) -> tuple | None:
+        """(ref, orig, guide): the samples at `times` of what the tracking cost follows, of the
+        reference and of its repair (the guides'; None without guides), checked finite. None in
+        `safe_mode` when one is not (or the trajectory raises); without it, the ValueError."""
+        c, m, safe = self.config, self.vehicle.mass, self.safe_mode
+        try:
+            repaired = self._tracked(trajectory, t)
+            tracked = self._dead_ends(trajectory, repaired) if c.track_guide else trajectory
+        except Exception:
+            if safe:
+                return None
+            raise
+        guides = self._policies.shape[0] > 0  # the guides also read a and yaw
+        cols = ("state", "thrust", "body_rates") + (("a", "yaw") if guides else ())
+        ref = sample_reference(tracked, times, cols, safe, mass=m)
+        if ref is None or not guides:
+            return None if ref is None else (ref, None, None)
+        cols = ("state", "a", "yaw")
+        orig = ref if tracked is trajectory else sample_reference(trajectory, times, cols, safe, mass=m)
+        guide = ref if repaired is tracked else sample_reference(repaired, times, cols, safe, mass=m)
+        return None if orig is None or guide is None else (ref, orig, guide)
+
+    def _sent(self, t: float | None, cmd: Command) -> Command:
+        """`cmd`, recorded as sent at t (the delay compensation's history) when t is known."""
+        if t is not None:
+            self._history.push(float(t), cmd.as_array())
+        return cmd
+
+    def _plan_input(self, s: MPPIState, t: float) -> np.ndarray:
+        """u_nom of plan s at t + lead, linearly interpolated (held beyond its end)."""
+        N = self.config.N
+        j = (t + self._lead - s.t) / self.config.dt
+        i = int(min(max(math.floor(j), 0), N - 1))
+        w = min(max(j - i, 0.0), 1.0) if i + 1 < N else 0.0
+        return s.nominal[i] * (1.0 - w) + s.nominal[min(i + 1, N - 1)] * w
+
+    def _plan_covers(self, t: float | None) -> bool:
+        """Whether t + lead lies within the last plan's horizon [s.t, s.t + N dt)."""
+        if t is None:
+            return False
+        j = (t + self._lead - self.state.t) / self.config.dt
+        return 0.0 <= j < self.config.N
+
+    def _lost_state(self, t: float | None) -> Command:
+        """The command without a usable state (status "invalid_state"): the last plan's input at
+        t (limited; not made feasible, which needs the state's rates) while its horizon covers
+        t, else hover thrust with zero rates."""
+        if not self._plan_covers(t):
+            return self._safe_command(INVALID_STATE)
+        u = np.clip(self._plan_input(self.state, t), self._lo, self._hi)
+        if not np.all(np.isfinite(u)):
+            return self._safe_command(INVALID_STATE)
+        return Command(float(u[0]), u[1:].copy(), INVALID_STATE)
+
     def _tracked(self, trajectory, t: float):
         """The reference the rollouts track: the global guide's repair of `trajectory`, if any."""
         if self._guide is None or isinstance(trajectory, _Hover):
@@ -331,12 +413,26 @@ class MPPIController:
         c = self.config
         t_est = t - c.estimate_delay
         if self._observer is not None:
-            self._observer.update(t_est, x, self._history)
-            self._observer.write(self._P)
+            self._observe(t_est, x)
         if not c.delay_compensation or c.command_delay + c.estimate_delay <= 0.0:
             return x, t + self._lead
         cmds, durs = self._history.segments(t_est, t + c.command_delay, c.command_delay)
-        return predict_forward(self._P, x, cmds, durs, c.dt), t + c.command_delay
+        predicted = predict_forward(self._P, x, cmds, durs, c.dt)
+        # a wild state the model cannot fly forward (overflow) is planned from as it is
+        return (predicted if np.all(np.isfinite(predicted)) else x), t + c.command_delay
+
+    def _observe(self, t_est: float, x: np.ndarray) -> None:
+        """Fold x into the disturbance observer and its estimates into the rollout model. A state
+        it cannot fold in (a wild one: its filter overflows) restarts it at x, neutral estimates."""
+        try:
+            self._observer.update(t_est, x, self._history)
+            self._observer.write(self._P)
+            ok = bool(np.all(np.isfinite(self._P)))
+        except (np.linalg.LinAlgError, ArithmeticError):
+            ok = False
+        if not ok:
+            self._observer.reset(x, t_est)
+            self._observer.write(self._P)
 
     @staticmethod
     def _level() -> np.ndarray:
@@ -355,18 +451,21 @@ class MPPIController:
         resample_nominal(s.nominal, (t - s.t) / self.config.dt, ref_u, self.config.tail == "reference", out)
         return out
 
-    def _output(self, x: np.ndarray, u: np.ndarray) -> Command:
-        """The first nominal input made feasible (eqs. 13–15) and limited (Table I)."""
+    def _output(self, x: np.ndarray, u: np.ndarray, status: str = OK) -> Command:
+        """The first nominal input made feasible (eqs. 13–15) and limited (Table I), with
+        `status`; a non-finite result is the hover command, status "fallback" (or worse)."""
         v, c = self.vehicle, self.config
         fe = feasible_input(self._P, x[10], x[11], x[12], u[0], u[1], u[2], u[3], c.dt)
         thrust = float(np.clip(fe[0], v.thrust_min, v.thrust_max))
         rates = np.clip(np.array(fe[4:7]), self._lo[1:], self._hi[1:])
         if not (np.isfinite(thrust) and np.all(np.isfinite(rates))):
-            return self._safe_command()
-        return Command(thrust, rates)
+            return self._safe_command(worse(status, FALLBACK))
+        return Command(thrust, rates, status)
 
-    def _safe_command(self) -> Command:
-        return Command(float(self.vehicle.hover_thrust), np.zeros(3))
+    def _safe_command(self, status: str = FALLBACK) -> Command:
+        """Hover thrust m g (within the thrust limits) and zero rates."""
+        thrust = float(np.clip(self.vehicle.hover_thrust, self.vehicle.thrust_min, self.vehicle.thrust_max))
+        return Command(thrust, np.zeros(3), status)
 
     def _warm_up(self) -> None:
         """Compile (or load from the cache) and run one whole `step` at hover, then reset, so
@@ -400,20 +499,31 @@ def resample_nominal(old, shift, ref_u, tail_reference, out):
             out[j, m] = (1.0 - f) * old[i, m] + f * right
 
 
+def _heading(q: np.ndarray) -> float:
+    """Yaw ψ [rad] of the body x axis in the world (unit quaternion wxyz, body→world)."""
+    w, x, y, z = (float(v) for v in q)
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 class _Hover:
-    """A stationary reference at the origin: what the warm-up step tracks."""
+    """A stationary reference at `position` (default the origin) with heading `yaw`, level, at
+    hover thrust: what the warm-up step tracks and the hold flown without a finite reference."""
 
     name = "hover"
     period = 1.0
 
-    def __init__(self, thrust: float) -> None:
+    def __init__(self, thrust: float, position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> None:
         self._thrust = thrust
+        self._row = np.zeros(13)
+        self._row[0:3] = position
+        self._row[3], self._row[6] = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+        self._yaw = float(yaw)
 
     def sample(self, times, mass=None):
         n = len(np.atleast_1d(times))
-        state = np.zeros((n, 13))
-        state[:, 3] = 1.0
-        return _HoverSample(state, np.full(n, self._thrust), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n))
+        state = np.tile(self._row, (n, 1))
+        return _HoverSample(state, np.full(n, self._thrust), np.zeros((n, 3)), np.zeros((n, 3)),
+                            np.full(n, self._yaw))
 
 
 @dataclass(frozen=True)

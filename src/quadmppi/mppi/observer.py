@@ -39,7 +39,6 @@ from t + d on.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -47,11 +46,11 @@ import numpy as np
 from numba import njit
 
 from ..model.dynamics import P_DRAG, P_ETA, P_FEXT, P_TEXT, feasible_input, rk4_step
-from ..validation import finite
+from ..validation import Params, finite
 
 
 @dataclass(frozen=True)
-class ObserverParams:
+class ObserverParams(Params):
     """Tuning of the disturbance observer (module docstring): the filters' noise models and limits."""
 
     velocity_noise: float = 0.05  # m/s, std of the velocity estimate's noise that the filter assumes
@@ -84,9 +83,6 @@ class ObserverParams:
                 and len(self.thrust_scale_range) == 2):
             raise ValueError(f"thrust_scale_range = {self.thrust_scale_range!r}: must be (lo, hi) with 0 < lo <= 1 <= hi < 10")
         object.__setattr__(self, "thrust_scale_range", (float(lo), float(hi)))
-
-    def replace(self, **changes) -> "ObserverParams":
-        return dataclasses.replace(self, **changes)
 
 
 @dataclass(frozen=True)

@@ -1,16 +1,15 @@
 """`GuideParams`: the global guide's settings, validated when made."""
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
-from ..validation import finite
+from ..validation import Params, finite
 
 __all__ = ["GuideParams"]
 
 
 @dataclass(frozen=True)
-class GuideParams:
+class GuideParams(Params):
     """Settings of `GlobalGuide` (units in brackets; docs/planning.md gives the reasons).
 
     clearance [m]: the vehicle-ball clearance the repaired path keeps: grid cells are free
@@ -95,9 +94,6 @@ class GuideParams:
     def _set(self, name: str, value) -> None:
         object.__setattr__(self, name, value)
 
-    def replace(self, **changes) -> "GuideParams":
-        """A copy with fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
 
 
 def _integer(name: str, value, lo: int, hi: int) -> int:

@@ -3,9 +3,10 @@
 By differential flatness (`reference.flatness`) a reference p(t), ψ(t) needs, at every time,
 the collective thrust F = m ‖a + g e_z‖ and the body rates ω(j, ψ̇) of `Trajectory.sample`.
 The vehicle provides F ∈ [4 t_min, 4 t_max] and |ω_x|, |ω_y| ≤ ω_xy,max, |ω_z| ≤ ω_z,max (Table I).
-`check` samples the reference (every `dt`, 5 ms by default) and names each limit it exceeds:
-where (time, position), how much is asked, how much there is, and the ratio. Speed is reported
-(there is no speed limit in the model; drag grows with it) beside the kinematic acceleration.
+`check` samples the reference (every `dt`, 5 ms by default; coarser beyond MAX_SAMPLES samples)
+and names each limit it exceeds: where (time, position), how much is asked, how much there is,
+and the ratio. Speed is reported (there is no speed limit in the model; drag grows with it)
+beside the kinematic acceleration.
 """
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..vehicle import VehicleParams
+
+MAX_SAMPLES = 200_000  # samples of one check (1000 s at 5 ms); a longer reference is sampled coarser
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,7 @@ def check(trajectory, vehicle: VehicleParams | None = None, duration: float | No
     T = float(trajectory.period if duration is None else duration)
     if not (math.isfinite(T) and T > 0):
         raise ValueError(f"duration = {duration!r}: must be a finite number > 0 s")
+    dt = max(dt, T / MAX_SAMPLES)  # a long reference: coarser, within memory
     t = np.arange(0.0, T + 0.5 * dt, dt)
     try:
         ref = trajectory.sample(t, mass=v.mass, gravity=v.gravity)

@@ -49,6 +49,9 @@ __all__ = ["WaypointTrajectory"]
 _DEGREE = 9
 _HEADER = ("t", "x", "y", "z", "yaw")
 _ORDERS = 5  # position … snap
+MAX_CSV = 16 << 20  # bytes: the largest waypoint file read (10 min at 100 Hz is about 3 MB)
+MAX_DURATION = 86400.0  # s: the longest waypoint path (a day; sampling a longer one exhausts memory)
+MAX_REPEATED = 1_000_000  # waypoints of `repeated(k)`
 
 
 def _hermite_matrix() -> np.ndarray:
@@ -148,6 +151,10 @@ class WaypointTrajectory(Trajectory):
             i = int(np.argmax(dt <= 0)) + 1
             raise ValueError(f"{name}: times must be strictly increasing (times[{i}] = {t[i]!r} <= times[{i - 1}] = {t[i - 1]!r})")
         check_yaw_radians(yw, name)
+        if t[-1] - t[0] > MAX_DURATION:
+            raise ValueError(f"{name}: times span {t[-1] - t[0]:g} s (times[0] = {float(t[0])!r}, "
+                             f"times[{t.shape[0] - 1}] = {float(t[-1])!r}): a waypoint path lasts at most "
+                             f"{MAX_DURATION:g} s")
 
         self.name = name
         self.source = source
@@ -161,7 +168,11 @@ class WaypointTrajectory(Trajectory):
                            abs(math.remainder(yw[-1] - yw[0], 2 * math.pi)) < 1e-9)
         for x in (self.times, self.points, self.yaw_points):
             x.flags.writeable = False
-        self._coeffs = self._fit(self.times, self.points, self.yaw_points)
+        with np.errstate(over="ignore", invalid="ignore"):
+            self._coeffs = self._fit(self.times, self.points, self.yaw_points)
+        if not np.isfinite(self._coeffs).all():
+            raise ValueError(f"{name}: the polynomials through these waypoints overflow (coordinates or speeds "
+                             "beyond floating point)")
 
     @staticmethod
     def _fit(times: np.ndarray, points: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -196,7 +207,8 @@ class WaypointTrajectory(Trajectory):
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] < 2:
             raise ValueError(f"{name}: points has shape {pts.shape}: need (n >= 2, 3)")
-        length = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # beyond floating point: refused below (times inf)
+            length = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         yaw_arr = np.zeros(pts.shape[0]) if yaw is None else np.unwrap(np.asarray(yaw, dtype=np.float64))
         turn = np.abs(np.diff(yaw_arr))
         T = np.maximum(np.maximum(length / speed, np.sqrt(length / accel)), np.maximum(turn / 1.0, 0.2))
@@ -228,6 +240,10 @@ class WaypointTrajectory(Trajectory):
             raise ValueError(f"{self.name}: the path ends at {self.points[-1].tolist()}, not where it starts "
                              f"({self.points[0].tolist()}): it is flown once; repeat only a closed path")
         n = self.times.shape[0]
+        if passes * self.period > MAX_DURATION or passes * (n - 1) > MAX_REPEATED:
+            raise ValueError(f"passes = {passes}: {passes} × {self.period:g} s ({passes} × {n - 1} waypoints) of "
+                             f"{self.name}; a waypoint path lasts at most {MAX_DURATION:g} s and repeats to at most "
+                             f"{MAX_REPEATED} waypoints")
         times = np.concatenate([self.times[: n - 1] + k * self.period for k in range(passes)] + [[passes * self.period]])
         pts = np.concatenate([self.points[: n - 1]] * passes + [self.points[-1:]])
         yaw = np.concatenate([self.yaw_points[: n - 1] + k * (self.yaw_points[-1] - self.yaw_points[0])
@@ -243,7 +259,8 @@ class WaypointTrajectory(Trajectory):
         """Load waypoints from a CSV file (format in the module docstring); a file without a `t`
         column gets its times from `speed` [m/s] and `accel` [m/s²] (`timed`).
 
-        Raises ValueError with one line ``<path>: line <k>: <problem>`` for a missing file,
+        Raises ValueError with one line ``<path>: line <k>: <problem>`` for a missing file, one
+        over MAX_CSV bytes, times spanning more than MAX_DURATION,
         a bad header, a wrong number of columns (the same on every row), a non-numeric or
         non-finite field, times not strictly increasing, or fewer than 2 waypoints; and for
         yaw that looks like degrees.
@@ -280,6 +297,9 @@ def _read_csv(path: Path) -> tuple[np.ndarray | None, np.ndarray, np.ndarray | N
     """Parse and validate the waypoint CSV; one-line ValueError naming file and line. Times are
     None for the timeless form (header x,y,z[,yaw])."""
     try:
+        size = path.stat().st_size
+        if size > MAX_CSV:
+            raise ValueError(f"{path}: {size} bytes: a waypoint file must be at most {MAX_CSV} bytes")
         text = path.read_text()
     except FileNotFoundError:
         raise ValueError(f"{path}: waypoint file not found") from None

@@ -61,14 +61,13 @@ Deviations from PX4 worth knowing:
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from ..validation import finite
+from ..validation import Params, finite
 
 # ---------------------------------------------------------------------------- constants
 
@@ -109,7 +108,7 @@ BS_SIZE = 3
 
 
 @dataclass(frozen=True)
-class Battery:
+class Battery(Params):
     """A LiPo pack (Thevenin model, one RC pair); the model is in the module docstring.
 
     Defaults: a 4S 4000 mAh ~50C pack on a 7-inch quadrotor.
@@ -150,8 +149,6 @@ class Battery:
                      "compensation_time_constant", "v_charged", "compensation_resistance"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
-    def replace(self, **changes) -> "Battery":
-        return dataclasses.replace(self, **changes)
 
     @staticmethod
     def ocv(soc):

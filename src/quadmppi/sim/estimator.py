@@ -20,17 +20,16 @@ Every process is exact for any step h, so the statistics do not depend on the co
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..validation import finite
+from ..validation import Params, finite
 
 
 @dataclass(frozen=True)
-class EstimatorParams:
+class EstimatorParams(Params):
     """Errors of the state estimate beyond white noise (module docstring)."""
 
     position_std: float = 0.0  # m, Gauss–Markov noise on each position axis (stationary σ)
@@ -49,8 +48,6 @@ class EstimatorParams:
             object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, strict=True, unit="s"))
         object.__setattr__(self, "latency", finite("latency", self.latency, lo=0.0, hi=1.0, unit="s"))
 
-    def replace(self, **changes) -> "EstimatorParams":
-        return dataclasses.replace(self, **changes)
 
     @property
     def active(self) -> bool:

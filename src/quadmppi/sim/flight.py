@@ -21,18 +21,26 @@ from pathlib import Path
 
 import numpy as np
 
+from ..command import OK, STATUSES
 from .plant import Plant, PlantParams
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 DIVERGENCE_DISTANCE = 25.0  # m, position error that ends a run as diverged
+MAX_STEPS = 8_640_000  # control periods of one flight (24 h at 100 Hz: a log of about 3 GB)
 
 _ARRAYS = ("t", "state", "reference", "command", "compute_time", "plant_force", "thrust_efficiency", "estimate", "ess",
-           "temperature", "deadline_missed", "estimate_age", "estimated")
+           "temperature", "deadline_missed", "estimate_age", "estimated", "status")
 _SCALARS = ("trajectory", "controller", "loops", "period", "diverged", "wall_time", "collisions", "min_clearance",
             "control_period", "lead_in", "outcome", "provenance")
 _OPTIONAL = {"lead_in": 0.0, "outcome": "completed", "provenance": "{}"}  # scalars that logs of older versions lack
+STATUS_CODES = {name: code for code, name in enumerate(STATUSES)}  # FlightLog.status: Command.status → code
+
+
+def status_code(cmd) -> int:
+    """The `FlightLog.status` code of a command's status (0, "ok", for a command without one)."""
+    return STATUS_CODES.get(getattr(cmd, "status", OK), 0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,6 +71,11 @@ class FlightLog:
     stands in), lead_in [s] (the flight from rest before the trajectory, `reference.LeadIn`) and
     outcome ("completed", "stopped", "interrupted (Ctrl-C)", …). In simulation these are NaN /
     NaN / NaN / 0 / "completed".
+    status (n,): what produced the command (its `Command.status`), as the code of the status in
+    `quadmppi.command.STATUSES`: 0 ok, 1 repaired (non-unit quaternion normalised), 2 deadline
+    (previous plan), 3 fallback (the controller's own computation failed), 4 invalid_reference
+    (the reference gave NaN/inf), 5 invalid_state (NaN/inf or zero-quaternion state); all 0 in
+    logs written before it existed. `status_counts()` counts them.
     Scalars: trajectory and controller names, loops (as asked), period [s] (one loop),
     diverged, wall_time [s], collisions (entries into an obstacle), min_clearance [m],
     control_period [s].
@@ -93,6 +106,7 @@ class FlightLog:
     deadline_missed: np.ndarray | None = None  # (n,) 1 missed, 0 met, NaN no step (bridge flights)
     estimate_age: np.ndarray | None = None  # (n,) s, age of the estimate at the period's start (bridge flights)
     estimated: np.ndarray | None = None  # (n,) 1 where the state column is an estimate (bridge flights)
+    status: np.ndarray | None = None  # (n,) code of each command's status (STATUS_CODES; 0 ok)
     lead_in: float = 0.0  # s, the flight from rest before the trajectory proper (bridge flights)
     outcome: str = "completed"  # how the run ended
     provenance: str = "{}"  # JSON: how the run was made (provenance_dict)
@@ -106,6 +120,8 @@ class FlightLog:
                             ("estimated", (n,))):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.full(shape, np.nan))
+        if self.status is None:  # older logs: every command as computed
+            object.__setattr__(self, "status", np.zeros(n))
         for name in _ARRAYS:
             a = np.array(getattr(self, name), dtype=np.float64)
             a.setflags(write=False)
@@ -113,7 +129,7 @@ class FlightLog:
         for name, shape in (("state", (n, 13)), ("reference", (n, 13)), ("command", (n, 4)),
                             ("compute_time", (n,)), ("plant_force", (n, 3)), ("thrust_efficiency", (n,)),
                             ("estimate", (n, 4)), ("ess", (n,)), ("temperature", (n,)), ("deadline_missed", (n,)),
-                            ("estimate_age", (n,)), ("estimated", (n,))):
+                            ("estimate_age", (n,)), ("estimated", (n,)), ("status", (n,))):
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name}: shape {getattr(self, name).shape}, expected {shape}")
 
@@ -143,6 +159,11 @@ class FlightLog:
     def position_error(self) -> np.ndarray:
         """‖p − p_ref‖ per logged period [m]."""
         return np.linalg.norm(self.state[:, 0:3] - self.reference[:, 0:3], axis=1)
+
+    def status_counts(self) -> dict[str, int]:
+        """How many commands had each status, {"ok": …, "repaired": …, …} in the order of STATUSES."""
+        codes = np.asarray(self.status)
+        return {name: int(np.count_nonzero(codes == code)) for name, code in STATUS_CODES.items()}
 
     @property
     def duration_s(self) -> float:
@@ -358,6 +379,9 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
                               control_period=float(control_period)))
     period = float(trajectory.period)
     n = max(1, int(round(loops * period / control_period)))
+    if n > MAX_STEPS:
+        raise ValueError(f"loops = {loops!r}: {loops!r} × {period:g} s is {n} control periods of {control_period:g} s; "
+                         f"a flight has at most {MAX_STEPS} (its log would not fit in memory)")
     times = np.arange(n + 1) * control_period
     ref = trajectory.sample(times, mass=veh.mass)
     ref_state = np.asarray(ref.state, dtype=np.float64)
@@ -380,6 +404,7 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
     ess = np.full(n, np.nan)
     temperature = np.full(n, np.nan)
     missed = np.full(n, np.nan)  # deadline misses of a controller with a time budget (NaN: no budget)
+    status = np.zeros(n)  # the commands' status codes (STATUS_CODES)
     deadline = getattr(getattr(controller, "config", None), "deadline", None) is not None and hasattr(
         controller, "last_missed")
     observer = hasattr(controller, "disturbance")  # MPPIController: its observer's estimate
@@ -407,6 +432,7 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
             compute[k] = time.perf_counter() - c0
             u = cmd.as_array() if hasattr(cmd, "as_array") else np.asarray(cmd, dtype=np.float64)
             commands[k] = u
+            status[k] = status_code(cmd)
             ess[k] = _scalar(getattr(controller, "last_ess", None))
             if deadline:
                 missed[k] = float(bool(controller.last_missed))
@@ -463,5 +489,6 @@ def fly(controller, trajectory, loops: float = 1, seed: int = 0, scene=None, pla
         ess=ess[:count],
         temperature=temperature[:count],
         deadline_missed=missed[:count],
+        status=status[:count],
         provenance=provenance,
     )

@@ -32,7 +32,6 @@ and the state estimate.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -41,7 +40,7 @@ from numba import njit
 
 from ..command import Command
 from ..model.dynamics import axpy, quat_rate
-from ..validation import finite, vector
+from ..validation import Params, bad, finite, instance, vector
 from ..vehicle import VehicleParams
 from .battery import Battery, battery_step
 from .estimator import EstimateErrors, EstimatorParams
@@ -50,16 +49,8 @@ from .wind import Dryden, Gust, gust_velocity, initial_turbulence_state, pack_gu
 # ---------------------------------------------------------------------------- parameters
 
 
-def _finite(name: str, value, lo: float = 0.0, strict: bool = False, what: str = "") -> float:
-    return finite(name, value, lo=lo, strict=strict, unit=what.strip())
-
-
-def _triple(name: str, value, lo: float = 0.0, allow_negative: bool = False) -> tuple[float, float, float]:
-    return vector(name, value, 3, lo=-math.inf if allow_negative else lo)  # type: ignore[return-value]
-
-
 @dataclass(frozen=True)
-class PlantParams:
+class PlantParams(Params):
     """Parameters of the simulated quadrotor; defaults and their reasons in docs/plant.md,
     the faults a real flight adds in docs/faults.md (presets: `quadmppi.sim.faults`)."""
 
@@ -88,43 +79,51 @@ class PlantParams:
     command_delay: float = 0.0  # s, transport delay of commands (rounded to whole dt)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.vehicle, VehicleParams):
-            raise ValueError(f"vehicle = {self.vehicle!r}: must be a VehicleParams")
-        _finite("dt", self.dt, 0.0, strict=True)
-        if self.dt > 0.01:
-            raise ValueError(f"dt = {self.dt!r}: must be <= 0.01 s (the plant runs at least at 100 Hz)")
-        _finite("motor_time_constant", self.motor_time_constant, 0.0)
+        def put(name, v):
+            object.__setattr__(self, name, v)
+
+        instance("vehicle", self.vehicle, VehicleParams)
+        put("dt", finite("dt", self.dt, 0.0, 0.01, strict=True, unit="s (the plant runs at least at 100 Hz)"))
+        put("motor_time_constant", finite("motor_time_constant", self.motor_time_constant, lo=0.0, unit="s"))
         for name in ("rate_p", "rate_i", "rate_d", "rate_i_limit"):
-            object.__setattr__(self, name, _triple(name, getattr(self, name)))
-        _finite("rate_d_cutoff", self.rate_d_cutoff, 0.0, strict=True, what=" Hz")
+            put(name, vector(name, getattr(self, name), 3, lo=0.0))
+        put("rate_d_cutoff", finite("rate_d_cutoff", self.rate_d_cutoff, lo=0.0, strict=True, unit="Hz"))
         for name, unit in (("drag_coefficient", "N s/m"), ("drag_quadratic", "N s²/m²")):
             if getattr(self, name) is not None:
-                object.__setattr__(self, name, finite(name, getattr(self, name), lo=0.0, unit=unit))
+                put(name, finite(name, getattr(self, name), lo=0.0, unit=unit))
         for name in ("wind", "external_force", "external_torque"):
-            object.__setattr__(self, name, _triple(name, getattr(self, name), allow_negative=True))
-        if self.turbulence is not None and not isinstance(self.turbulence, Dryden):
-            raise ValueError(f"turbulence = {self.turbulence!r}: must be None or a sim.wind.Dryden")
+            put(name, vector(name, getattr(self, name), 3))
+        instance("turbulence", self.turbulence, Dryden, optional=True)
         gusts = tuple(self.gusts) if isinstance(self.gusts, (tuple, list)) else None
         if gusts is None or not all(isinstance(g, Gust) for g in gusts):
-            raise ValueError(f"gusts = {self.gusts!r}: must be a sequence of sim.wind.Gust")
-        object.__setattr__(self, "gusts", gusts)
-        object.__setattr__(self, "rotor_efficiency", vector("rotor_efficiency", self.rotor_efficiency, 4, lo=0.0,
-                                                            hi=2.0, strict=True))
-        if self.battery is not None and not isinstance(self.battery, Battery):
-            raise ValueError(f"battery = {self.battery!r}: must be None or a sim.battery.Battery")
-        if not isinstance(self.estimator, EstimatorParams):
-            raise ValueError(f"estimator = {self.estimator!r}: must be a sim.estimator.EstimatorParams")
+            raise bad("gusts", self.gusts, "must be a sequence of sim.wind.Gust")
+        put("gusts", gusts)
+        put("rotor_efficiency", vector("rotor_efficiency", self.rotor_efficiency, 4, lo=0.0, hi=2.0, strict=True))
+        instance("battery", self.battery, Battery, optional=True)
+        instance("estimator", self.estimator, EstimatorParams)
         for name in ("position_noise_std", "velocity_noise_std", "attitude_noise_std", "rate_noise_std"):
-            _finite(name, getattr(self, name), 0.0)
-        _finite("command_delay", self.command_delay, 0.0, what=" s")
-        if self.command_delay > 1.0:
-            raise ValueError(f"command_delay = {self.command_delay!r}: must be <= 1 s")
-        for name in ("dt", "motor_time_constant", "rate_d_cutoff", "command_delay",
-                     "position_noise_std", "velocity_noise_std", "attitude_noise_std", "rate_noise_std"):
-            object.__setattr__(self, name, float(getattr(self, name)))
+            put(name, finite(name, getattr(self, name), lo=0.0))
+        put("command_delay", finite("command_delay", self.command_delay, 0.0, 1.0, unit="s"))
 
-    def replace(self, **changes) -> "PlantParams":
-        return dataclasses.replace(self, **changes)
+    # A plant's file is a fault file (sim/faults.py): `PlantParams.load` reads what `faults.load` reads.
+    def to_dict(self) -> dict:
+        import tomllib
+
+        from . import faults
+
+        return tomllib.loads(faults.dumps(self))
+
+    def to_toml(self) -> str:
+        from . import faults
+
+        return faults.dumps(self)
+
+    @classmethod
+    def from_dict(cls, table, source: str = "", section: str = "") -> "PlantParams":
+        from . import faults
+
+        where = ": ".join(s for s in (source, section) if s) or "plant"
+        return faults.from_dict(table, source=where)
 
     @property
     def linear_drag(self) -> float:

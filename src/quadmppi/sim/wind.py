@@ -63,7 +63,7 @@ import numpy as np
 from numba import njit, uint64
 
 from ..mppi.noise import mix64
-from ..validation import finite, vector
+from ..validation import Params, finite, vector
 
 # ---------------------------------------------------------------------------- constants
 
@@ -252,7 +252,7 @@ def wind_axes(mean_wind) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Dryden:
+class Dryden(Params):
     """Dryden turbulence (MIL-F-8785C low altitude), parameters of the forming filters."""
 
     intensity: str = "moderate"  # light | moderate | severe: W20 = 15, 30, 45 kt
@@ -323,7 +323,7 @@ class Dryden:
 
 
 @dataclass(frozen=True)
-class Gust:
+class Gust(Params):
     """A discrete 1−cos gust (MIL-F-8785C): rise over `length`, `hold`, mirror-image fall."""
 
     start: float  # s, when the rise begins

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..validation import finite
+from ..validation import Params, finite, integer
 
 if TYPE_CHECKING:
     from ..vehicle import VehicleParams
@@ -81,7 +81,7 @@ def to_ned(state) -> dict:
 
 
 @dataclass(frozen=True)
-class MotorCurve:
+class MotorCurve(Params):
     """The simulated vehicle's response to PX4's normalised thrust setpoint u ∈ [0, 1]:
     collective thrust F = n T_max (f u² + (1 − f) u) at full battery (a battery in the plant then
     scales it by (V/V_full)²). Read from the `[thrust_map]` table of a vehicle file."""
@@ -118,6 +118,8 @@ def read_vehicle_file(path) -> tuple["VehicleParams", MotorCurve, list[str]]:
         if key not in ("description", "preset", "vehicle", "thrust_map"):
             raise ValueError(f"{source}: {key}: unknown table or key; expected one of description, preset, vehicle, "
                              "thrust_map")
+    if not isinstance(spec.get("description", ""), str):
+        raise ValueError(f"{source}: description = {spec['description']!r}: must be a string")
     presets = {"paper_sim": VehicleParams.paper_sim, "paper_real": VehicleParams.paper_real}
     preset = spec.get("preset", "paper_sim")
     if preset not in presets:
@@ -137,6 +139,7 @@ def read_vehicle_file(path) -> tuple["VehicleParams", MotorCurve, list[str]]:
         if "hover_throttle" in table:
             u = finite("hover_throttle", table["hover_throttle"], 0.0, 1.0, strict=True)
             f = finite("thr_mdl_fac", f, 0.0, 1.0)
+            n = integer("rotors", n, lo=1)
             curve["rotor_thrust_max"] = vehicle.mass * vehicle.gravity / (n * (f * u * u + (1 - f) * u))
         elif "rotor_constant" in table:
             k = finite("rotor_constant", table["rotor_constant"], 0.0, strict=True, unit="N s²/rad²")

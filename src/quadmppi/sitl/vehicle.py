@@ -23,7 +23,7 @@ import numpy as np
 
 from ..command import Command
 from ..sim.plant import Plant, PlantParams
-from ..validation import finite, vector
+from ..validation import Params, finite, vector
 from . import px4
 from .px4 import MotorCurve
 
@@ -32,7 +32,7 @@ ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
 
 
 @dataclass(frozen=True)
-class SitlParams:
+class SitlParams(Params):
     """The simulated vehicle and the PX4 behaviour around it."""
 
     plant: PlantParams = field(default_factory=PlantParams)  # the true vehicle and what a flight adds (sim.faults)

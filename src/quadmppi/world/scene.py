@@ -13,7 +13,6 @@ The TOML format is documented in docs/scenes.md.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import tomllib
@@ -24,6 +23,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from .. import validation
 from . import collision as col
 from . import moving as mov
 
@@ -35,20 +35,18 @@ DEFAULT_WALL_THICKNESS = 0.2  # m
 DEFAULT_MAX_CLEARANCE = 2.0  # m, where the grid's clearance saturates
 MIN_SEGMENT_STEP = 0.02  # m, segment sub-sampling step when r is smaller
 _TOL = 1e-9  # m, slack of containment checks
+MAX_GRID_CELLS = 1 << 26  # cells of a voxel grid (406³; its distance field is 512 MiB)
+MAX_FILE = 16 << 20  # bytes: the largest scene file read (the built-in forest is 12 kB)
 
 
 # ---------------------------------------------------------------- validation
-class FieldError(ValueError):
-    """A bad value of one field: str is ``<field><detail>``, e.g. ``radius = -1: must be > 0 [m]``."""
+class FieldError(validation.FieldError):
+    """A bad value of one field of a scene: str is ``scene '<source>': <field><detail>``, e.g.
+    ``scene 'x.toml': obstacles.cylinder[2].radius = -1: must be a finite number > 0 [m]``."""
 
-    def __init__(self, field: str, detail: str, source: str | None = None) -> None:
-        self.field, self.detail, self.source = field, detail, source
-        head = f"scene {source!r}: " if source is not None else ""
-        super().__init__(f"{head}{field}{detail}")
-
-    def within(self, prefix: str) -> "FieldError":
-        """The same error with the field named under `prefix` (``prefix.field``)."""
-        return FieldError(f"{prefix}.{self.field}" if prefix else self.field, self.detail, self.source)
+    @staticmethod
+    def _head(source: str | None) -> str:
+        return f"scene {source!r}: " if source is not None else ""
 
 
 def _show(value: Any) -> str:
@@ -67,27 +65,24 @@ def _is_number(value: Any) -> bool:
 
 
 def _real(name: str, value: Any, *, gt: float | None = None, ge: float | None = None, unit: str = "m") -> float:
-    """A finite float, optionally > gt or ≥ ge."""
-    bound = f" > {gt:g}" if gt is not None else (f" >= {ge:g}" if ge is not None else "")
-    allowed = f"must be a finite number{bound} [{unit}]"
-    if not _is_number(value) or not math.isfinite(float(value)):
-        raise _bad(name, value, allowed)
-    v = float(value)
-    if (gt is not None and not v > gt) or (ge is not None and not v >= ge):
-        raise _bad(name, value, allowed)
-    return v
+    """A finite float, optionally > gt or ≥ ge (`validation.finite`, as a scene's FieldError)."""
+    lo = gt if gt is not None else (ge if ge is not None else -math.inf)
+    try:
+        return validation.finite(name, value, lo=lo, strict=gt is not None, unit=f"[{unit}]")
+    except validation.FieldError as e:
+        raise FieldError(e.field, e.detail) from None
 
 
 def _vector(name: str, value: Any, n: int, what: str) -> np.ndarray:
     """A read-only float64 vector of n finite numbers (what: e.g. '[x, y, z] [m]')."""
-    allowed = f"must be {n} finite numbers {what}"
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)) or any(isinstance(v, (list, tuple)) for v in value):
+        raise _bad(name, value, f"must be {n} finite numbers {what}")
     try:
-        ok = all(_is_number(v) for v in np.asarray(value, dtype=object).reshape(-1)) and np.ndim(value) == 1
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise _bad(name, value, allowed) from None
-    if not ok or arr.shape != (n,) or not np.isfinite(arr).all():
-        raise _bad(name, value, allowed)
+        arr = np.array(validation.vector(name, value, n), dtype=np.float64)
+    except validation.FieldError:
+        raise _bad(name, value, f"must be {n} finite numbers {what}") from None
     arr.setflags(write=False)
     return arr
 
@@ -135,6 +130,12 @@ def _num(v: float) -> str:
 
 def _arr(a) -> str:
     return "[" + ", ".join(_num(v) for v in np.asarray(a).reshape(-1)) + "]"
+
+
+def _string(s: str) -> str:
+    """A TOML basic string (as `tomlfile.string`: the control characters escaped, the rest as it is)."""
+    return '"' + "".join("\\\\" if c == "\\" else '\\"' if c == '"' else
+                         f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c for c in s) + '"'
 
 
 def _one_or_three(a: np.ndarray) -> str:
@@ -541,8 +542,10 @@ class Wall:
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", _vector("start", self.start, 2, "[x, y] [m]"))
         object.__setattr__(self, "end", _vector("end", self.end, 2, "[x, y] [m]"))
-        if not np.linalg.norm(self.end - self.start) > 0.0:
-            raise _bad("end", self.end, f"must differ from start = {self.start.tolist()}")
+        with np.errstate(over="ignore"):
+            length = float(np.linalg.norm(self.end - self.start))
+        if not 0.0 < length < math.inf:
+            raise _bad("end", self.end, f"must differ from start = {self.start.tolist()} (by a finite length)")
         _heights(self)
         object.__setattr__(self, "thickness", _real("thickness", self.thickness, gt=0.0))
         windows = tuple(self.windows)
@@ -670,6 +673,8 @@ class VoxelGrid:
         if (not isinstance(shape, (list, tuple, np.ndarray)) or len(shape) != 3
                 or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 1 for n in shape)):
             raise _bad("shape", shape, "must be 3 integers [nx, ny, nz] >= 1")
+        if math.prod(int(n) for n in shape) > MAX_GRID_CELLS:
+            raise _bad("shape", shape, f"must have at most {MAX_GRID_CELLS} cells (nx ny nz)")
         return tuple(int(n) for n in shape)  # type: ignore[return-value]
 
     @classmethod
@@ -701,6 +706,8 @@ class VoxelGrid:
                 raise _bad(f"cells[{i}]", idx[i], f"each index must lie in [0, n) for shape = {list(shp)}")
             occ[idx[:, 0], idx[:, 1], idx[:, 2]] = True
         upper = origin + res * np.array(shp)
+        if not isinstance(boxes, (list, tuple)):
+            raise _bad("boxes", boxes, "must be an array of tables {min = [x, y, z], max = [x, y, z]}")
         for i, b in enumerate(boxes):
             name = f"boxes[{i}]"
             if not isinstance(b, dict):
@@ -936,9 +943,14 @@ class Scene:
         p = Path(path)
         src = source if source is not None else os.fspath(path)
         try:
+            size = p.stat().st_size
+            if size > MAX_FILE:
+                raise ValueError(f"scene {src!r}: {size} bytes: a scene file must be at most {MAX_FILE} bytes")
             text = p.read_text(encoding="utf-8")
         except OSError as e:
             raise ValueError(f"scene {src!r}: cannot read: {e.strerror or e}") from None
+        except UnicodeDecodeError as e:
+            raise ValueError(f"scene {src!r}: not UTF-8 text ({e})") from None
         return cls.from_toml(text, src)
 
     def replace(self, **changes: Any) -> "Scene":
@@ -998,9 +1010,9 @@ class Scene:
         """The scene in the TOML format that `load` reads (round trip exact)."""
         num, arr = _num, _arr
 
-        out = [f"name = {json.dumps(self.name)}"]
+        out = [f"name = {_string(self.name)}"]
         if self.trajectory is not None:
-            out.append(f"trajectory = {json.dumps(self.trajectory)}")
+            out.append(f"trajectory = {_string(self.trajectory)}")
         out.append(f"vehicle_radius = {num(self.vehicle_radius)}")
         for s in self.spheres:
             out += ["", "[[obstacles.sphere]]"]
