@@ -153,3 +153,14 @@ def test_a_bad_configuration_file_is_one_line_and_exit_2(argv, message, tmp_path
         code = e.code
     err = capsys.readouterr().err
     assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("name", ["default", "paper", "obstacles"])
+def test_the_committed_configuration_files_are_the_built_in_ones(name):
+    from pathlib import Path
+
+    from quadmppi.experiments.obstacles import obstacle_config
+
+    built_in = {"default": MPPIConfig(), "paper": MPPIConfig.paper(), "obstacles": obstacle_config()}[name]
+    path = Path(__file__).resolve().parents[1] / "configs" / f"{name}.toml"
+    assert MPPIConfig.load(path) == built_in
