@@ -37,6 +37,8 @@ from typing import Any, Callable
 import numpy as np
 from hypothesis import strategies as st
 
+REPO = Path(__file__).resolve().parent.parent
+
 BIG_FILE = 100 * 2 ** 20  # bytes: the "100 MB file" (sparse: no disk used)
 BIG_FILE_SECONDS = 1.0  # a loader refuses it within this (it must not read it)
 
@@ -868,6 +870,7 @@ def loaders() -> list[Loader]:
     from quadmppi.sim.wind import Dryden, Gust
     from quadmppi.sitl.px4 import MotorCurve
     from quadmppi.sitl.vehicle import SitlParams
+    from quadmppi.experiments.sweep import SweepSpec
 
     presets = [lambda n=n: faults.get(n) for n in faults.NAMES]
     vf = params_loader(Airframe, Airframe, Airframe.default, name="vehicle file (Airframe)",
@@ -892,6 +895,8 @@ def loaders() -> list[Loader]:
         vf,
         params_loader(ThrustMap),
         params_loader(BridgeConfig),
+        params_loader(SweepSpec, SweepSpec, lambda: SweepSpec.load(REPO / "configs" / "table3_seeds.toml"),
+                      lambda: SweepSpec.load(REPO / "configs" / "tune_all.toml"), name="SweepSpec (sweep and tune spec)"),
         scene_loader(),
         csv_loader(),
     ]
@@ -955,6 +960,7 @@ def _stub_table():
         ("quadmppi.cli", "_CpuLoad", _NoLoad), ("quadmppi.experiments.obstacles", "run_scene", _reach),
         ("quadmppi.experiments.faults", "fly_fault", _reach), ("quadmppi.experiments.timing", "time_iteration", _reach),
         ("quadmppi.sitl", "SitlServer", _reach), ("quadmppi.bridge", "MavlinkLink", _reach),
+        ("quadmppi.experiments.backends", "LocalPool", _reach), ("quadmppi.experiments.backends", "RayBackend", _reach),
         (numba, "set_num_threads", lambda n: None),
     ]
 
@@ -1013,6 +1019,8 @@ def cli_files() -> dict[str, str]:
         "fault.toml": faults.dumps(faults.get("wind"), "windy"),
         "vehicle.toml": Airframe.default().to_toml(),
         "garbage.toml": "\x00\x01[[[",
+        "sweep.toml": 'controllers = ["se3"]\ntrajectories = ["circle"]\nloops = 0.1\n',
+        "tune.toml": 'trajectories = ["circle"]\nloops = 0.1\n[tune]\ntrials = 2\n[[tune.param]]\nname = "lam"\n',
     }
     for name, text in files.items():
         (w / name).write_text(text, encoding="utf-8")
@@ -1052,6 +1060,8 @@ def _action_values(name: str, action) -> st.SearchStrategy:
                   f["vehicle.toml"]],
         "vehicle": [f["vehicle.toml"], f["bad.toml"], f["garbage.toml"], f["big.toml"], f["missing.toml"],
                     f["fault.toml"], f["dir.toml"]],
+        "spec": [f["sweep.toml"], f["tune.toml"], f["bad.toml"], f["garbage.toml"], f["big.toml"], f["missing.toml"],
+                 f["dir.toml"], f["cfg.toml"], f["scene.toml"]],
         "connect": ["udpin://0.0.0.0:14540", "udp://:0", "serial:///dev/null"],
         "at": ["0,0,0", "1,2,3.5", "1,2", "nan,0,0", "1e400,0,0"],
         "offboard": ["127.0.0.1:14540", ":0", "localhost:65536"], "gcs": ["127.0.0.1:14550", "x:1"],

@@ -11,6 +11,7 @@ from quadmppi.baselines.se3 import SE3Gains
 from quadmppi.bridge.airframe import Airframe
 from quadmppi.bridge.offboard import BridgeConfig
 from quadmppi.bridge.thrust import ThrustMap
+from quadmppi.experiments.sweep import SearchParam, SweepSpec, TuneSpec, Variant
 from quadmppi.mppi import MPPIConfig
 from quadmppi.mppi.observer import ObserverParams
 from quadmppi.planning.params import GuideParams
@@ -31,6 +32,11 @@ EXAMPLES = [
     Battery(cells=6, compensation=True), EstimatorParams(latency=0.02), SE3Gains.plain(), MPCParams(horizon=10),
     SitlParams(plant=faults.get("all"), start=(1.0, 2.0, 0.0)), MotorCurve(thr_mdl_fac=0.3), Airframe.default(),
     ThrustMap(thr_mdl_fac=0.25), BridgeConfig(lockstep=True),
+    SweepSpec(name="s", seeds=(0, 3), faults=("none", "all"), config=(
+        Variant(name="a", base="paper", changes={"lam": 50.0, "sigma": (0.5, 0.1, 0.1, 0.1)}), Variant(name="b", base="a")),
+        tune=TuneSpec(sampler="cmaes", param=(SearchParam("K", 256, 2048, log=True), SearchParam("sigma", 0.5, 2.0)))),
+    Variant(changes={"observer": {"force_walk": 2.0}}), SearchParam("c_p", 100.0, 1e4, log=True),
+    TuneSpec(param=(SearchParam(),)),
 ]
 
 

@@ -195,7 +195,34 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.add_argument("--resume", action="store_true", help="skip the runs that an interrupted run of this same "
                    "command finished (checkpoints in $XDG_CACHE_HOME/quadmppi/runs)")
+
+    from .cli_sweep import add_backend_options
+
+    sw = sub.add_parser("sweep", help="fly every combination of a spec's controllers, configurations, trajectories, "
+                                      "scenes, faults and seeds, on a local pool or Ray")
+    sw.add_argument("spec", type=_toml_file, metavar="SPEC.toml", help="the sweep spec (configs/table3_seeds.toml)")
+    add_backend_options(sw)
+    sw.add_argument("--out", type=Path, default=None, help="directory for runs.csv, summary.md and the box plots "
+                                                          "(default out/sweep/<spec name>)")
+    sw.add_argument("--format", choices=("csv", "parquet"), default="csv", help="the rows' file (parquet: pyarrow)")
+    sw.add_argument("--resume", action="store_true", help="keep the rows already in --out and fly only the missing runs")
+    tu = sub.add_parser("tune", help="a seeded Optuna search over MPPI's parameters, judged on held-out seeds")
+    tu.add_argument("spec", type=_toml_file, metavar="SPEC.toml", help="a sweep spec with a [tune] table "
+                                                                       "(configs/tune_all.toml)")
+    tu.add_argument("--trials", type=_positive_int, default=None, help="trials (default: the spec's tune.trials)")
+    add_backend_options(tu)
+    tu.add_argument("--out", type=Path, default=None, help="directory for best.toml, report.md and the plots "
+                                                          "(default out/tune/<spec name>)")
     return p
+
+
+def _toml_file(text: str) -> str:
+    """An argparse type: the path of an existing .toml file."""
+    if not text.endswith(".toml"):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a .toml file")
+    if not Path(text).is_file():
+        raise argparse.ArgumentTypeError(f"{text!r}: no such file")
+    return text
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -849,6 +876,15 @@ def cmd_px4(args) -> int:
     return 0 if log.outcome == "completed" else 1
 
 
+def _cmd(name: str):
+    def run(args) -> int:
+        from . import cli_sweep
+
+        return getattr(cli_sweep, name)(args)
+
+    return run
+
+
 def main(argv: list[str] | None = None) -> int:
     """The `quadmppi` command; returns its exit status: 0, 1 (a run diverged or collided), 2 (bad
     input, one line), 130 on SIGINT / 143 on SIGTERM (one line; no partial file, `interrupt`)."""
@@ -858,7 +894,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with sigterm_raises(), holding(), command_line(argv):  # every record made now carries the command line
             return {"fly": cmd_fly, "table3": cmd_table3, "obstacles": cmd_obstacles, "timing": cmd_timing,
-                    "faults": cmd_faults, "sitl": cmd_sitl, "px4": cmd_px4}[args.command](args)
+                    "faults": cmd_faults, "sitl": cmd_sitl, "px4": cmd_px4, "sweep": _cmd("cmd_sweep"),
+                    "tune": _cmd("cmd_tune")}[args.command](args)
     except (ValueError, OSError) as exc:  # bridge.BridgeError is a ConnectionError
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         sys.stderr.write(f"quadmppi: error: {msg}\n")

@@ -423,3 +423,79 @@ def animate_scene(scene, log, path, t0: float | None = None, t1: float | None = 
     with atomic_path(path) as tmp:
         anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi)
     plt.close(fig)
+
+
+def plot_sweep(rows, factor: str, path: str | os.PathLike):
+    """A sweep's runs as box plots: one panel per level of `factor` (trajectory, scene or fault),
+    one box per configuration over its runs' mean position error (seeds and the other factors);
+    a cross marks a run that diverged or collided. Returns `path`."""
+    from .experiments.sweep import configuration
+
+    levels = list(dict.fromkeys(r[factor] for r in rows))
+    confs = list(dict.fromkeys(configuration(r) for r in rows))
+    cols = min(4, len(levels))
+    nrows = math.ceil(len(levels) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(max(4.0, 0.6 * len(confs) + 1.5) * cols, 3.2 * nrows),
+                             squeeze=False, sharey=True)
+    for ax, lv in zip(axes.flat, levels):
+        data, bad_x, bad_y = [], [], []
+        for i, c in enumerate(confs):
+            rs = [r for r in rows if r[factor] == lv and configuration(r) == c]
+            data.append([r["error_mean_m"] for r in rs if math.isfinite(r["error_mean_m"])] or [np.nan])
+            for r in rs:
+                if r["diverged"] or r["collisions"]:
+                    bad_x.append(i + 1)
+                    bad_y.append(r["error_mean_m"])
+        ax.boxplot(data, showfliers=True)
+        ax.set_xticks(range(1, len(confs) + 1), confs, rotation=30, ha="right", fontsize=8)
+        if bad_x:
+            ax.plot(bad_x, bad_y, "rx", ms=7, label="diverged / collided")
+            ax.legend(fontsize=7)
+        ax.set_title(f"{factor} {lv}", fontsize=9)
+        ax.set_yscale("log")
+        ax.grid(axis="y", alpha=0.3, which="both")
+    for ax in list(axes.flat)[len(levels):]:
+        ax.set_visible(False)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("mean position error [m]")
+    _save(fig, path)
+    return path
+
+
+def plot_tune_history(result, path: str | os.PathLike) -> None:
+    """A `quadmppi tune` search: each trial's training value, the best so far, and the finalists'
+    held-out means (at their trial, the base at trial 0)."""
+    from .experiments.tune import history
+
+    xs, ys = history(result)
+    fig, ax = plt.subplots(figsize=(8, 4))
+    ax.plot(xs, ys, "o", color="C0", ms=4, label="trial (training seeds)")
+    if ys:
+        ax.step(xs, np.minimum.accumulate(ys), where="post", color="C0", lw=1.2, label="best so far")
+    for f in result["finalists"]:
+        x = 0 if f["number"] is None else f["number"]
+        ax.plot([x], [f["heldout"]], "s" if f["name"] != result["best"] else "*", color="C3",
+                ms=7 if f["name"] != result["best"] else 12)
+    ax.plot([], [], "s", color="C3", label="finalist, held-out seeds (★ best)")
+    ax.set_yscale("log")
+    ax.set_xlabel("trial")
+    ax.set_ylabel(f"mean {result['spec'].tune.objective} [m]")
+    ax.set_title(f"tune {result['spec'].name}: {result['spec'].tune.sampler}, seed {result['spec'].tune.seed}")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    _save(fig, path)
+
+
+def plot_tune_importance(result, path: str | os.PathLike) -> None:
+    """The importance of each searched parameter (fANOVA or PED-ANOVA: `tune.tune`)."""
+    imp = result["importance"]
+    fig, ax = plt.subplots(figsize=(6, 0.5 * max(2, len(imp)) + 1))
+    if imp:
+        keys = list(imp)[::-1]
+        ax.barh(keys, [imp[k] for k in keys], color="C0")
+        ax.set_xlabel(f"importance ({result.get('importance_method', '')})")
+    else:
+        ax.text(0.5, 0.5, "too few trials for importances", ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+    ax.set_title(f"tune {result['spec'].name}: parameter importance")
+    _save(fig, path)
