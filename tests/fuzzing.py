@@ -870,7 +870,7 @@ def loaders() -> list[Loader]:
     from quadmppi.sim.wind import Dryden, Gust
     from quadmppi.sitl.px4 import MotorCurve
     from quadmppi.sitl.vehicle import SitlParams
-    from quadmppi.experiments.sweep import SweepSpec
+    from quadmppi.experiments.spec import SweepSpec
 
     presets = [lambda n=n: faults.get(n) for n in faults.NAMES]
     vf = params_loader(Airframe, Airframe, Airframe.default, name="vehicle file (Airframe)",

@@ -11,7 +11,7 @@ from quadmppi.baselines.se3 import SE3Gains
 from quadmppi.bridge.airframe import Airframe
 from quadmppi.bridge.offboard import BridgeConfig
 from quadmppi.bridge.thrust import ThrustMap
-from quadmppi.experiments.sweep import SearchParam, SweepSpec, TuneSpec, Variant
+from quadmppi.experiments.spec import SearchParam, SweepSpec, TuneSpec, Variant
 from quadmppi.mppi import MPPIConfig
 from quadmppi.mppi.observer import ObserverParams
 from quadmppi.planning.params import GuideParams

@@ -276,10 +276,12 @@ def test_resume_refuses_the_rows_of_another_spec(tmp_path, capsys):
 def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path):
     """SIGINT in the middle: exit 130 with one line, the finished runs' rows on disk; --resume
     then flies only the others."""
-    p = _spec(tmp_path, FAST.replace("seeds = [0, 1, 2]", "seeds = [0, 1, 2, 3, 4, 5]").replace("0.5", "1.0"))
+    p = _spec(tmp_path, FAST.replace("seeds = [0, 1, 2]", "seeds = [0, 1, 2, 3]"))
     out = tmp_path / "o"
     argv = [sys.executable, "-m", "quadmppi.cli", "sweep", str(p), "--out", str(out), "--workers", "1"]
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    # SIGINT as a terminal delivers it, even where this test runs with it ignored (a background job)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:
         if (out / "runs.csv").is_file() and len(sw.read_rows(out / "runs.csv")) >= 2:
@@ -290,12 +292,12 @@ def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and err.strip().splitlines() == ["quadmppi: interrupted"]
     done = len(sw.read_rows(out / "runs.csv"))
-    assert 2 <= done < 12
+    assert 2 <= done < 8
     res = subprocess.run(argv + ["--resume"], capture_output=True, text=True, cwd=tmp_path, timeout=180)
     assert res.returncode == 0, res.stderr
-    assert f"resuming: {done} of 12 runs already done" in res.stderr
-    assert json.loads((out / "sweep.json").read_text())["flown"] == 12 - done
-    assert len(sw.read_rows(out / "runs.csv")) == 12
+    assert f"resuming: {done} of 8 runs already done" in res.stderr
+    assert json.loads((out / "sweep.json").read_text())["flown"] == 8 - done
+    assert len(sw.read_rows(out / "runs.csv")) == 8
 
 
 def test_bad_command_lines_are_one_line_and_exit_2(tmp_path, capsys):
@@ -470,3 +472,14 @@ def test_tune_refuses_what_it_cannot_search(tmp_path):
     se3 = sw.SweepSpec.from_toml(TUNE.format(sampler="tpe").replace('["mppi"]', '["mppi", "se3"]'))
     with pytest.raises(ValueError, match="tune searches MPPI's parameters"):
         tn.tune(se3, None, tmp_path)
+
+
+def test_a_scene_sweep_flies_mppi_through_each_scene_along_its_own_trajectory():
+    spec = sw.SweepSpec.from_toml('scenes = ["pillar"]\nloops = 0.5\n[[config]]\nname = "small"\nbase = "obstacles"\n'
+                                  'changes = { K = 512 }\n')
+    (run,) = sw.expand(spec)
+    scene = qm.world.load_scene("pillar")
+    assert run.trajectory == scene.trajectory and run.scene == "pillar" and run.mppi.K == 512
+    row = sw.fly_run(run)
+    assert row["scene"] == "pillar" and row["collisions"] >= 0 and not row["diverged"]
+    assert row["min_clearance_m"] < math.inf  # the clearance was measured along the flown path

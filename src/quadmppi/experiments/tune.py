@@ -1,7 +1,7 @@
 """`quadmppi tune`: a seeded Optuna search over MPPI's parameters, judged on held-out seeds.
 
-The spec is a sweep spec (`sweep.SweepSpec`) with one `[[config]]` (the configuration to start
-from, the *base*) and a `[tune]` table (`sweep.TuneSpec`): the parameters to search, the sampler
+The spec is a sweep spec (`spec.SweepSpec`) with one `[[config]]` (the configuration to start
+from, the *base*) and a `[tune]` table (`spec.TuneSpec`): the parameters to search, the sampler
 (TPE or CMA-ES, seeded), the number of trials and how many are flown at once.
 
 - A trial is the base with the sampled parameters, flown on every (fault × trajectory or scene ×
@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 
-from .sweep import MPPI_CONTROLLERS, SweepSpec, configs, expand, run_sweep, search_kinds, warm_up
+from .spec import MPPI_CONTROLLERS, SweepSpec, configs, search_kinds
+from .sweep import expand, run_sweep, warm_up
 
 PENALTY_M = 25.0  # m: a diverged or colliding run's value (the divergence distance of `sim.fly`)
 
@@ -220,7 +221,6 @@ def format_report(result: dict) -> str:
     """The search as text: the trials, the finalists on the held-out seeds, the verdict."""
     spec = result["spec"]
     t = spec.tune
-    ok = [x for x in result["trials"] if x["state"] == "complete"]
     lines = [f"tune {spec.name}: {len(result['trials'])} trials ({t.sampler}, seed {t.seed}, batch {t.batch}), "
              f"objective: mean {t.objective} over {len(spec.faults)} fault(s) × "
              f"{len(spec.scenes) or len(spec.trajectories)} {'scene' if spec.scenes else 'trajector'}"
