@@ -276,7 +276,7 @@ def test_resume_refuses_the_rows_of_another_spec(tmp_path, capsys):
 def test_an_interrupted_sweep_keeps_its_finished_rows_and_resumes(tmp_path):
     """SIGINT in the middle: exit 130 with one line, the finished runs' rows on disk; --resume
     then flies only the others."""
-    p = _spec(tmp_path, FAST.replace("seeds = [0, 1, 2]", "seeds = [0, 1, 2, 3]"))
+    p = _spec(tmp_path, FAST.replace("seeds = [0, 1, 2]", "seeds = [0, 1, 2, 3]").replace("0.5", "1.0"))
     out = tmp_path / "o"
     argv = [sys.executable, "-m", "quadmppi.cli", "sweep", str(p), "--out", str(out), "--workers", "1"]
     # SIGINT as a terminal delivers it, even where this test runs with it ignored (a background job)

@@ -83,8 +83,7 @@ def cmd_sweep(args) -> int:
             workers = b.workers
             rows = sw.run_sweep(runs, b, done=done, on_row=on_row, progress=not args.no_progress, desc=spec.name)
     except BaseException:  # an interrupt or a failed run: the rows finished so far stay on disk for --resume
-        if len(finished) > len(done):
-            hold()
+        if len(finished) > len(done):  # (whole: a second Ctrl-C now leaves the last rows file written)
             sw.write_rows([finished[r.run_id] for r in runs if r.run_id in finished], rows_file, args.format)
         raise
     wall = time.perf_counter() - t0
