@@ -537,3 +537,27 @@ def test_defaults_are_the_mrs_values():
     assert p.q_xy == (500.0, 100.0, 100.0) and p.s_xy == (1000.0, 300.0, 300.0)
     assert p.q_z == p.s_z == (100.0, 10.0, 10.0)
     assert p.times[-1] == pytest.approx(5.01)
+
+
+def test_a_ctrl_c_that_osqp_catches_inside_its_solve_is_passed_on():
+    """OSQP installs its own SIGINT handler while it solves and returns OSQP_SIGINT instead: the
+    MPC raises KeyboardInterrupt then, so that Ctrl-C during an MPC flight is never lost."""
+    import osqp
+
+    from quadmppi.baselines import mpc
+
+    assert mpc._SIGINT == int(osqp.SolverStatus.OSQP_SIGINT.value)
+    ax = MPCController(qm.VehicleParams.paper_sim()).axes[0]
+
+    class _Interrupted:
+        def solve(self, raise_error=False):
+            class R:
+                x = None
+
+                class info:
+                    status_val = mpc._SIGINT
+            return R()
+
+    ax.solver = _Interrupted()
+    with pytest.raises(KeyboardInterrupt):
+        ax._run()

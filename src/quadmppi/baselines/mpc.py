@@ -48,6 +48,7 @@ __all__ = ["MPCParams", "MPCController", "AxisQP"]
 _E_Z = np.array([0.0, 0.0, 1.0])
 _POSITION_MODELS = ("taylor", "euler")
 _ACCEPTED = frozenset((1, 2, 7))  # OSQP_SOLVED, _SOLVED_INACCURATE, _MAX_ITER_REACHED
+_SIGINT = 10  # OSQP_SIGINT: OSQP catches a Ctrl-C that lands inside its solve and returns this instead
 _REFERENCE_COLUMNS = ("p", "v", "a", "j", "yaw", "yaw_rate")  # what the QPs and the attitude law read
 
 
@@ -211,6 +212,8 @@ class AxisQP:
     def _run(self) -> bool:
         res = self.solver.solve(raise_error=False)
         self.status = int(res.info.status_val)
+        if self.status == _SIGINT:  # the Ctrl-C was the user's, not the solver's: pass it on
+            raise KeyboardInterrupt
         if self.status in _ACCEPTED and res.x is not None and np.all(np.isfinite(res.x)):
             self.z = np.array(res.x, dtype=np.float64)
             return True
