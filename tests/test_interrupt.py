@@ -37,7 +37,8 @@ def _run(args, cache: Path, timeout: float = 300.0):
 
 
 def _checkpoints(cache: Path) -> list[Path]:
-    return sorted((cache / "quadmppi" / "runs").glob("*/*.json"))
+    """The finished runs' records (not a temporary file being written: pathlib's glob matches those)."""
+    return sorted(p for p in (cache / "quadmppi" / "runs").glob("*/*.json") if not p.name.startswith("."))
 
 
 def _interrupt_after_first_run(args, cache: Path, sig: int, timeout: float = 300.0):
