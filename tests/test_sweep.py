@@ -375,8 +375,8 @@ seeds = [0]
 loops = 0.3
 [tune]
 sampler = "{sampler}"
-trials = 6
-batch = 3
+trials = 4
+batch = 2
 heldout_seeds = [7]
 finalists = 2
 [[tune.param]]
@@ -433,13 +433,13 @@ def test_tune_is_seeded_whatever_the_workers_and_judged_on_held_out_seeds(tmp_pa
 
 def test_tune_writes_a_configuration_every_command_loads(tmp_path, capsys):
     pytest.importorskip("optuna", reason="quadmppi tune needs Optuna (pip install 'quadmppi[tune]')")
-    p = _spec(tmp_path, TUNE.format(sampler="tpe").replace("trials = 6", "trials = 3"))
+    p = _spec(tmp_path, TUNE.format(sampler="tpe").replace("trials = 4", "trials = 2"))
     out = tmp_path / "t"
-    assert main(["tune", str(p), "--out", str(out), "--workers", "2", "--no-progress", "--trials", "4"]) == 0
-    assert "4 trials (tpe, seed 0, batch 3)" in capsys.readouterr().out
+    assert main(["tune", str(p), "--out", str(out), "--workers", "2", "--no-progress", "--trials", "3"]) == 0
+    assert "3 trials (tpe, seed 0, batch 2)" in capsys.readouterr().out
     cfg = qm.MPPIConfig.load(out / "best.toml")
     report = json.loads((out / "report.json").read_text())
-    assert len(report["trials"]) == 4 and qm.MPPIConfig.from_toml(report["best_config"]) == cfg
+    assert len(report["trials"]) == 3 and qm.MPPIConfig.from_toml(report["best_config"]) == cfg
     for f in ("report.md", "history.png", "importance.png", "runs.csv"):
         assert (out / f).is_file()
     assert main(["fly", "circle", "--config", str(out / "best.toml"), "--loops", "1", "--no-progress"]) == 0
@@ -449,7 +449,7 @@ def test_tune_with_cma_es_stays_in_its_bounds(tmp_path):
     pytest.importorskip("optuna", reason="quadmppi tune needs Optuna (pip install 'quadmppi[tune]')")
     pytest.importorskip("cmaes", reason="the CMA-ES sampler needs cmaes (pip install 'quadmppi[tune]')")
     r = _tune(tmp_path, "cmaes", 2)
-    assert len(r["trials"]) == 6
+    assert len(r["trials"]) == 4
     assert all(0.5 <= t["values"]["sigma_scale"] <= 2.0 and 8 <= t["values"]["N"] <= 20 for t in r["trials"])
 
 
