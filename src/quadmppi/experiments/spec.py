@@ -259,11 +259,8 @@ def configs(spec: SweepSpec, folder: str | os.PathLike = ".") -> dict:
         else:
             raise bad(f"{where}.base", v.base, f"expected {', '.join(BASES)}, an earlier config's name "
                                                 f"({', '.join(out) or 'none yet'}) or a .toml file")
-        try:
-            cfg = MPPIConfig.from_dict({**base.to_dict(), **{k: _plain_value(x) for k, x in v.changes.items()}},
-                                       section=f"{where}.changes")
-        except ValueError as exc:
-            raise ValueError(str(exc).replace(f"{where}.changes.", f"{where}.changes.", 1)) from None
+        cfg = MPPIConfig.from_dict({**base.to_dict(), **{k: _plain_value(x) for k, x in v.changes.items()}},
+                                   section=f"{where}.changes")
         out[v.name] = cfg.replace(seed=0)
     return out
 

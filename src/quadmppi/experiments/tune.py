@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 
 from .spec import MPPI_CONTROLLERS, SweepSpec, configs, search_kinds
-from .sweep import expand, run_sweep, warm_up
+from .sweep import _stats, expand, run_sweep, warm_up
 
 PENALTY_M = 25.0  # m: a diverged or colliding run's value (the divergence distance of `sim.fly`)
 
@@ -168,7 +168,7 @@ def tune(spec: SweepSpec, backend, folder=".", progress: bool = False) -> dict:
         finalists.append({"name": name, "number": number,
                           "values": start if name == "base" else next(x["values"] for x in trials if x["number"] == number),
                           "train": train[name],
-                          "heldout": value(rs, t.objective), "heldout_std": _std(errs), "heldout_worst": max(errs),
+                          "heldout": value(rs, t.objective), "heldout_std": _stats(errs)[1], "heldout_worst": max(errs),
                           "diverged": sum(r["diverged"] for r in rs), "collisions": sum(r["collisions"] for r in rs)})
     best = min(finalists, key=lambda f: (f["heldout"], f["name"] != "base"))
     base_held = finalists[0]["heldout"]
@@ -194,13 +194,6 @@ def _importance_evaluator(optuna, seed: int):
     except ImportError:
         return optuna.importance.PedAnovaImportanceEvaluator(), "PED-ANOVA"
     return optuna.importance.FanovaImportanceEvaluator(seed=seed), "fANOVA"
-
-
-def _std(vals) -> float:
-    if not vals:
-        return math.nan
-    m = sum(vals) / len(vals)
-    return math.sqrt(sum((v - m) ** 2 for v in vals) / len(vals))
 
 
 def _bar(progress: bool, total: int, desc: str):
