@@ -17,8 +17,10 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/quadmppi fly circle --out out
 
+# Two workers (pytest-xdist), each test file on one: most of the run is Numba compiling kernels
+# on a fresh clone, and two processes compile side by side (docs/decisions.md, "Test run").
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 clean:
 	rm -rf $(VENV) out build *.egg-info src/*.egg-info

@@ -44,7 +44,8 @@ def kernel_time(K: int, N: int = 15, reps: int = 50) -> float:
     from quadmppi.mppi.kernels import rollout_costs
     from quadmppi.mppi.noise import NORMALS, iteration_key
 
-    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig().replace(K=K, N=N))
+    # the float64 kernel: the flop rate below is NumPy's float64 one
+    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig().replace(K=K, N=N, precision="float64"))
     traj = qm.trajectories.get("circle")
     ref = traj.sample(np.arange(N + 1) * ctrl.config.dt)
     x0 = ref.state[0]

@@ -30,7 +30,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
 SIZES = ((896, 15), (8192, 15))
-TARGET = 10.0
+TARGET = 25.0  # × the fastest peer's median (issue #15)
+TARGET_P99 = 15.0  # × the p99 of the peer with the smallest p99
 
 
 # -- parts (run inside a peer's interpreter) ---------------------------------------------
@@ -158,10 +159,25 @@ def verdicts(rows: list[dict]) -> list[dict]:
             continue
         best = min(peers, key=lambda r: r["median_ms"])
         ratio = best["median_ms"] / best["baseline_median_ms"]
+        tight = min(peers, key=lambda r: r["p99_ms"])  # the peer with the smallest p99
+        ratio99 = tight["p99_ms"] / tight["baseline_p99_ms"]
         out.append({"K": K, "N": N, "fastest_peer": f"{best['label']} {best['dtype']}",
                     "fastest_peer_median_ms": best["median_ms"], "quadmppi_median_ms": best["baseline_median_ms"],
-                    "ratio": ratio, "target": TARGET, "met": bool(ratio >= TARGET)})
+                    "ratio": ratio, "target": TARGET, "met": bool(ratio >= TARGET),
+                    "tightest_peer": f"{tight['label']} {tight['dtype']}", "tightest_peer_p99_ms": tight["p99_ms"],
+                    "quadmppi_p99_ms": tight["baseline_p99_ms"], "ratio_p99": ratio99, "target_p99": TARGET_P99,
+                    "met_p99": bool(ratio99 >= TARGET_P99)})
     return out
+
+
+def qm_precision() -> str:
+    """The rollout kernel precision of `MPPIConfig()` (what the quadmppi rows ran)."""
+    try:
+        import quadmppi as qm
+
+        return qm.MPPIConfig().precision
+    except Exception:  # the table is still written
+        return "default"
 
 
 def write_whole(path: Path, text: str) -> None:
@@ -195,12 +211,14 @@ def render(result: dict) -> str:
           f"iterations each, then the same {result['iters']} (t, state) pairs in alternating blocks of 10, "
           f"each after one untimed iteration (so both see the same load); an iteration includes sampling "
           f"the reference window. torch with {result['threads']} threads; trajectory `circle`; quadmppi "
-          f"`MPPIConfig()` with K, N set (dt = 0.05 s), float64.", ""]
+          f"`MPPIConfig()` with K, N set (dt = 0.05 s), its {qm_precision()} rollout kernel (float64 host).", ""]
     md += table(result["rows"]) + [""]
     for v in result["target"]:
         md.append(f"- K = {v['K']}, N = {v['N']}: fastest peer {v['fastest_peer']} "
                   f"{v['fastest_peer_median_ms']:.2f} ms vs quadmppi {v['quadmppi_median_ms']:.2f} ms: "
-                  f"{v['ratio']:.1f}× (target ≥ {TARGET:.0f}×: {'met' if v['met'] else 'NOT met'})")
+                  f"{v['ratio']:.1f}× (target ≥ {TARGET:.0f}×: {'met' if v['met'] else 'NOT met'}); at p99 "
+                  f"{v['tightest_peer']} {v['tightest_peer_p99_ms']:.2f} ms vs quadmppi {v['quadmppi_p99_ms']:.2f} ms: "
+                  f"{v['ratio_p99']:.1f}× (target ≥ {TARGET_P99:.0f}×: {'met' if v['met_p99'] else 'NOT met'})")
     md.append("")
     md.append("Versions:")
     for p in result["parts"]:

@@ -7,8 +7,10 @@
     print(log.metrics())
 """
 from ._numba_cache import configure as _configure_numba_cache
+from ._numba_cache import prefer_wide_vectors as _prefer_wide_vectors
 
 _configure_numba_cache()  # before any kernel is defined: a cache keyed on the package's source
+_prefer_wide_vectors()  # and before any is compiled: 512-bit vectors where the CPU has them
 
 from . import experiments, reference, sim, world  # noqa: E402
 from .baselines import MPCController, SE3Controller  # noqa: E402

@@ -103,3 +103,28 @@ def configure(root: Path = PACKAGE) -> Path | None:
         return None  # an unwritable home as well: Numba's own default stands
     config.CACHE_DIR = str(target)
     return target
+
+
+def prefer_wide_vectors() -> bool:
+    """Let LLVM vectorise with 512-bit registers on a CPU with AVX-512; True when it was set.
+
+    LLVM's tuning for AVX-512 cores prefers 256-bit vectors (the frequency drop of 512-bit code
+    on the first AVX-512 parts). The rollout kernel is pure vector arithmetic across rollouts,
+    and 512-bit vectors run it about 1.3× faster on the machines measured (benchmarks/RESULTS.md,
+    issue #15). So, unless the user chose features (NUMBA_CPU_FEATURES or NUMBA_CPU_NAME: theirs
+    stand) or Numba has compiled already in this process (too late: left as it is), the host's
+    features are given to Numba with the 256-bit preference removed. It applies to the whole
+    process's Numba code; the cache keys on the features, so no stale code is loaded."""
+    if os.environ.get("NUMBA_CPU_FEATURES") or os.environ.get("NUMBA_CPU_NAME"):
+        return False
+    import llvmlite.binding as ll
+    from numba.core import config, registry
+
+    if config.CPU_FEATURES is not None or "_toplevel_target_context" in registry.cpu_target.__dict__:
+        return False
+    features = ll.get_host_cpu_features().flatten()
+    if "+avx512f" not in features.split(","):
+        return False
+    config.CPU_FEATURES = features + ",-prefer-256-bit"
+    return True
+

@@ -118,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     tm.add_argument("--iterations", type=_positive_int, default=200, help="timed iterations per point (default 200)")
     tm.add_argument("--backend", default="cpu", choices=("cpu", "cuda"))
     tm.add_argument("--threads", type=_positive_int, default=None, help="Numba threads (default: all cores)")
+    tm.add_argument("--precision", default=None, choices=("float32", "float64"),
+                    help="the CPU rollout kernel's floats (default: MPPIConfig's, float32; CUDA runs float64)")
     tm.add_argument("--out", type=Path, default=None, help="directory for the Fig. 3 plot")
     tm.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     tm.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -360,26 +362,29 @@ def cmd_timing(args) -> int:
     Ks, Ns = args.K or tm.DEFAULT_K, args.N or tm.DEFAULT_N
     tm.check_backend(args.backend)  # a one-line reason when CUDA cannot run here
     device = tm.device_name(args.backend)
-    results = tm.sweep(Ks, Ns, args.iterations, args.backend, progress=not args.no_progress)
+    from .mppi import MPPIConfig
+
+    precision = args.precision or MPPIConfig().precision
+    results = tm.sweep(Ks, Ns, args.iterations, args.backend, progress=not args.no_progress, precision=precision)
     threads = numba.get_num_threads()
-    print(f"MPPI iteration time, backend {args.backend} ({device}), {threads} threads, {args.iterations} iterations")
-    print(f"{'K':>7s} {'N':>4s} {'median ms':>10s} {'p99 ms':>8s} {'max ms':>8s}")
+    ran = precision if args.backend == "cpu" else "float64"
+    print(f"MPPI iteration time, backend {args.backend} ({device}), {threads} threads, {ran}, {args.iterations} iterations")
+    print(f"{'K':>7s} {'N':>4s} {'median ms':>10s} {'p99 ms':>8s} {'p99.9 ms':>9s} {'max ms':>8s}")
     for r in results:
         mark = "" if r.p99_ms <= 10.0 else "  > 10 ms"
-        print(f"{r.K:7d} {r.N:4d} {r.median_ms:10.3f} {r.p99_ms:8.3f} {r.max_ms:8.3f}{mark}")
+        print(f"{r.K:7d} {r.N:4d} {r.median_ms:10.3f} {r.p99_ms:8.3f} {r.p999_ms:9.3f} {r.max_ms:8.3f}{mark}")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         tm.plot_sweep(results, args.out / f"timing_{args.backend}.png", device=device)
         print(f"wrote {args.out}/timing_{args.backend}.png")
     if args.json is not None:
-        from .mppi import MPPIConfig
         from .provenance import run_record
 
-        write_json(args.json, {"backend": args.backend, "device": device, "threads": threads,
+        write_json(args.json, {"backend": args.backend, "device": device, "threads": threads, "precision": ran,
                                "results": [dict(r.__dict__) for r in results],
                                "provenance": run_record(None, backend=args.backend, device=device, threads=threads,
                                                         iterations=args.iterations, K=list(Ks), N=list(Ns),
-                                                        config=MPPIConfig())})
+                                                        config=MPPIConfig(precision=precision))})
     return 0
 
 

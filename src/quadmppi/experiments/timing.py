@@ -19,6 +19,7 @@ class TimingResult:
     median_ms: float
     p99_ms: float
     max_ms: float
+    p999_ms: float = float("nan")
 
 
 def cpu_name() -> str:
@@ -57,8 +58,9 @@ def check_backend(backend: str) -> None:
 
 
 def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, backend: str = "cpu",
-                   trajectory: str = "circle") -> TimingResult:
-    """Median, p99 and max of `MPPIController.step` (Alg. 1 lines 3–18) at K rollouts, N steps.
+                   trajectory: str = "circle", precision: str | None = None) -> TimingResult:
+    """Median, p99, p99.9 and max of `MPPIController.step` (Alg. 1 lines 3–18) at K rollouts, N
+    steps (`precision`: the CPU kernel's, default MPPIConfig's).
 
     The controller flies the closed loop on the plant, so every iteration sees a realistic,
     changing state; only `step` is timed, and the warm-up iterations are excluded.
@@ -66,11 +68,12 @@ def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, back
     import quadmppi as qm
 
     veh = qm.VehicleParams.paper_sim()
-    cfg = qm.MPPIConfig().replace(K=K, N=N)
+    cfg = qm.MPPIConfig().replace(K=K, N=N, **({"precision": precision} if precision else {}))
     kwargs = {} if backend == "cpu" else {"backend": backend}
     ctrl = qm.MPPIController(veh, cfg, **kwargs)
     ms = time_steps(ctrl, qm.trajectories.get(trajectory), iterations, warmup)
-    return TimingResult(K, N, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()))
+    return TimingResult(K, N, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()),
+                        float(np.percentile(ms, 99.9)))
 
 
 def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarray:
@@ -97,14 +100,16 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarra
     return times * 1e3
 
 
-def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True):
+def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True,
+          precision: str | None = None):
     """`time_iteration` for every (K, N); a tqdm bar over the grid when `progress`. A backend that
     cannot run here is a ValueError before the first point (`check_backend`)."""
     from .common import run_each
 
     check_backend(backend)
     grid = [(K, N) for N in Ns for K in Ks]
-    return run_each(grid, lambda kn: time_iteration(kn[0], kn[1], iterations=iterations, backend=backend),
+    return run_each(grid, lambda kn: time_iteration(kn[0], kn[1], iterations=iterations, backend=backend,
+                                                    precision=precision),
                     progress, desc=f"timing ({backend})", unit="config", label=lambda kn: f"K={kn[0]} N={kn[1]}")
 
 

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
+from numba.core.config import DISABLE_JIT
 
 # Slots of the packed parameter vector (VehicleParams.as_array()).
 P_MASS, P_ARM, P_CTF, P_JX, P_JY, P_JZ, P_TMIN, P_TMAX, P_G = range(9)
@@ -28,13 +30,27 @@ P_SIZE = 54
 _jit = njit(cache=True, fastmath=False, inline="always")
 
 
+def _literal(v: float):
+    """The constant v for the scalar functions, keeping their arguments' precision.
+
+    Numba types a float literal as float64, so `0.5 * x` is float64 even for a float32 x and
+    a float32 kernel would compute in float64. A float32 constant (these values are exact in
+    float32) gives a float32 result with float32 operands and, converted exactly, the same
+    float64 result as the literal with float64 ones. Run as Python (NUMBA_DISABLE_JIT: the
+    CUDA simulator) the plain float stays: NumPy 2 would make float32 of float32 × Python float."""
+    return v if DISABLE_JIT else np.float32(v)
+
+
+ZERO, HALF, ONE, TWO, SIX = (_literal(v) for v in (0.0, 0.5, 1.0, 2.0, 6.0))
+
+
 @_jit
 def rotate_ez(qw, qx, qy, qz):
     """Third column of R(q): the body z axis in the world frame."""
     return (
-        2.0 * (qx * qz + qw * qy),
-        2.0 * (qy * qz - qw * qx),
-        1.0 - 2.0 * (qx * qx + qy * qy),
+        TWO * (qx * qz + qw * qy),
+        TWO * (qy * qz - qw * qx),
+        ONE - TWO * (qx * qx + qy * qy),
     )
 
 
@@ -51,10 +67,10 @@ def gyroscopic(P, wx, wy, wz):
 def quat_rate(qw, qx, qy, qz, wx, wy, wz):
     """q̇ = ½ q ⊙ [0, ω] (eq. 6) for body rates ω."""
     return (
-        0.5 * (-qx * wx - qy * wy - qz * wz),
-        0.5 * (qw * wx + qy * wz - qz * wy),
-        0.5 * (qw * wy - qx * wz + qz * wx),
-        0.5 * (qw * wz + qx * wy - qy * wx),
+        HALF * (-qx * wx - qy * wy - qz * wz),
+        HALF * (qw * wx + qy * wz - qz * wy),
+        HALF * (qw * wy - qx * wz + qz * wx),
+        HALF * (qw * wz + qx * wy - qy * wx),
     )
 
 
@@ -126,29 +142,29 @@ def rk4_step(P, x, f, tx, ty, tz, dt):
     O(k₂ Δ‖v‖ dt / m) that is nil without quadratic drag and at any steady speed."""
     kd = drag_rate(P, x)
     k1 = derivative_held(P, x, f, tx, ty, tz, kd)
-    k2 = derivative_held(P, axpy(x, 0.5 * dt, k1), f, tx, ty, tz, kd)
-    k3 = derivative_held(P, axpy(x, 0.5 * dt, k2), f, tx, ty, tz, kd)
+    k2 = derivative_held(P, axpy(x, HALF * dt, k1), f, tx, ty, tz, kd)
+    k3 = derivative_held(P, axpy(x, HALF * dt, k2), f, tx, ty, tz, kd)
     k4 = derivative_held(P, axpy(x, dt, k3), f, tx, ty, tz, kd)
-    h = dt / 6.0
-    qw = x[3] + h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-    qx = x[4] + h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-    qy = x[5] + h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
-    qz = x[6] + h * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
-    n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    h = dt / SIX
+    qw = x[3] + h * (k1[3] + TWO * k2[3] + TWO * k3[3] + k4[3])
+    qx = x[4] + h * (k1[4] + TWO * k2[4] + TWO * k3[4] + k4[4])
+    qy = x[5] + h * (k1[5] + TWO * k2[5] + TWO * k3[5] + k4[5])
+    qz = x[6] + h * (k1[6] + TWO * k2[6] + TWO * k3[6] + k4[6])
+    n = ONE / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
     return (
-        x[0] + h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-        x[1] + h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-        x[2] + h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        x[0] + h * (k1[0] + TWO * k2[0] + TWO * k3[0] + k4[0]),
+        x[1] + h * (k1[1] + TWO * k2[1] + TWO * k3[1] + k4[1]),
+        x[2] + h * (k1[2] + TWO * k2[2] + TWO * k3[2] + k4[2]),
         qw * n,
         qx * n,
         qy * n,
         qz * n,
-        x[7] + h * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
-        x[8] + h * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
-        x[9] + h * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
-        x[10] + h * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
-        x[11] + h * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
-        x[12] + h * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]),
+        x[7] + h * (k1[7] + TWO * k2[7] + TWO * k3[7] + k4[7]),
+        x[8] + h * (k1[8] + TWO * k2[8] + TWO * k3[8] + k4[8]),
+        x[9] + h * (k1[9] + TWO * k2[9] + TWO * k3[9] + k4[9]),
+        x[10] + h * (k1[10] + TWO * k2[10] + TWO * k3[10] + k4[10]),
+        x[11] + h * (k1[11] + TWO * k2[11] + TWO * k3[11] + k4[11]),
+        x[12] + h * (k1[12] + TWO * k2[12] + TWO * k3[12] + k4[12]),
     )
 
 
@@ -166,7 +182,7 @@ def feasible_input(P, wx, wy, wz, f, wdx, wdy, wdz, dt):
     ω_sent = ω + ω̇ dt (15). Returns (f, τx, τy, τz, ωx, ωy, ωz, T1, T2, T3, T4).
     """
     gx, gy, gz = gyroscopic(P, wx, wy, wz)
-    rdt = 1.0 / dt
+    rdt = ONE / dt
     tdx = P[P_JX] * (wdx - wx) * rdt + gx
     tdy = P[P_JY] * (wdy - wy) * rdt + gy
     tdz = P[P_JZ] * (wdz - wz) * rdt + gz

@@ -12,6 +12,7 @@ INPUT_COSTS = ("absolute", "hover", "reference")
 TAILS = ("hold", "reference")
 GUIDES = ("se3", "global", "brake")
 COLLISION_CHECKS = ("field", "exact")
+PRECISIONS = ("float64", "float32")
 
 
 def _planner() -> GuideParams:
@@ -73,6 +74,11 @@ class MPPIConfig(Params):
     # nominal advanced in time is returned (`planned`), the miss counted; the late result is the next plan.
     # None: no budget, so that a seeded run is the same on any machine (a deadline makes results timing-dependent).
     deadline: float | None = None
+    # The CPU rollout kernel's floats: float32 puts twice the rollouts in a vector register (the
+    # iteration ~15-25 % faster, tracking the same to 5 digits: benchmarks/RESULTS.md, issue #15); the
+    # host (nominal, weights, update) stays float64; tests/test_precision.py bounds the difference.
+    # The CUDA kernel runs float64 whatever this says (`MPPIController.precision` is what runs).
+    precision: str = "float32"
 
     def __post_init__(self) -> None:
         def put(name, v):
@@ -100,7 +106,7 @@ class MPPIConfig(Params):
         if self.lam_range[0] > self.lam_range[1]:
             raise ValueError(f"lam_range = {self.lam_range!r}: must be two numbers 0 < min <= max")
         for name, allowed in (("quat_metric", QUAT_METRICS), ("input_cost", INPUT_COSTS), ("tail", TAILS),
-                              ("collision_check", COLLISION_CHECKS)):
+                              ("collision_check", COLLISION_CHECKS), ("precision", PRECISIONS)):
             choice(name, getattr(self, name), allowed)
         put("seed", integer("seed", self.seed, 0))
         instance("planner", self.planner, GuideParams)

@@ -17,12 +17,16 @@ from ..vehicle import VehicleParams
 from .config import MPPIConfig
 from .cost import C_SPACING, pack_cost
 from .guides import GUIDE_GLOBAL, guide_sequences, mixture_shift, policy_codes
-from .kernels import adapt_temperature, rollout_costs, softmin_weights, weighted_sum
-from .noise import NORMALS, iteration_key
+from .kernels import adapt_temperature, apply_update, rollout_costs, softmin_weights, weighted_sum
+from .noise import NORMALS, NORMALS32, iteration_key
 from .observer import CommandHistory, DisturbanceEstimate, DisturbanceObserver, predict_forward
+from .window import ReferenceWindow
 from ..world.collision import empty_packed
 from ..world.field import DistanceField, empty_field, sample_spacing
 from ..world.moving import QCOLS, empty_moving, moving_chords
+
+
+WINDOW_AHEAD = 100  # control periods a reference window reaches beyond the horizon (mppi/window.py)
 
 
 @dataclass(frozen=True)
@@ -126,6 +130,11 @@ class MPPIController:
         self._hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
         self._hover = np.array([v.hover_thrust, 0.0, 0.0, 0.0])
         self._offsets = np.arange(c.N + 1) * c.dt
+        # the reference windows of what the cost tracks, the reference and its repair (guides), where
+        # the horizon's times fall on the control periods' grid (dt a whole number of periods)
+        per = c.dt / c.control_period
+        self._windows = ([ReferenceWindow(c.control_period, int(round(c.N * per)) + WINDOW_AHEAD) for _ in range(3)]
+                         if abs(per - round(per)) < 1e-9 else [])
         self._P0 = self._P.copy()  # the vehicle without estimates
         self._observer = (DisturbanceObserver(v, c.observer, c.dt, c.command_delay)
                           if c.disturbance_observer else None)
@@ -136,11 +145,16 @@ class MPPIController:
         self._maha = np.zeros((c.K, G + 1))
         self._shift = np.zeros(c.K)
         self._Q = np.zeros((c.N, self._M[0].shape[0], QCOLS))  # the moving obstacles' chords over the horizon
-        self._noise = np.zeros((c.K, c.N, 4))
         self._costs = np.zeros(c.K)
         self._weights = np.zeros(c.K)
         self._delta = np.zeros((c.N, 4))
         self._base = np.zeros((c.N, 4))
+        # the rollouts' floats: the config's on the CPU; the CUDA kernel is float64 (its results are
+        # checked against the CPU's float64 kernel, tests/test_cuda_sim.py)
+        self.precision = c.precision if backend == "cpu" else "float64"
+        self._kernel = _KernelInputs(self.precision, self._C, self._std, self._lo, self._hi, self._means, self._base,
+                                     c.N, c.K)
+        self._noise = self._kernel.noise
         self.last_ess = float("nan")
         self.last_lambda = float("nan")
         self.last_missed = False  # the last step overran `config.deadline` (it returned `planned`)
@@ -167,6 +181,8 @@ class MPPIController:
         self._lam = float(self.config.lam)
         self._P[:] = self._P0
         self._history.reset(self._hover)
+        for w in self._windows:
+            w.clear()
         if self._observer is not None:
             self._observer.reset(np.asarray(state, dtype=np.float64) if state is not None else self._level(),
                                  None)
@@ -221,10 +237,11 @@ class MPPIController:
             self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs, self._P,
                                 means=means, Q=self._Q, maha=self._maha)
         else:
+            kn = self._kernel
             rollout_costs(
-                self._P, self._C, self._S, self._F, self._Q, NORMALS, x, means, self._bounds, self._base,
-                self.state.u_prev, ref.state, self._std, self._lo, self._hi, c.dt, key, self._noise,
-                self._costs, self._maha,
+                kn.vehicle(self._P), kn.C, self._S, self._F, self._Q, kn.Z, kn.cast(kn.x0, x), kn.cast(kn.means, means),
+                self._bounds, kn.cast(kn.base, self._base), kn.cast(kn.u_prev, self.state.u_prev),
+                kn.cast(kn.ref, ref.state), kn.std, kn.lo, kn.hi, kn.dt(c.dt), key, self._noise, self._costs, self._maha,
             )
         if self._policies.shape[0] and c.guide_correction:
             mixture_shift(self._maha, self._alpha, self._shift)
@@ -241,9 +258,7 @@ class MPPIController:
             weighted_sum(self._weights, self._noise, self._delta)
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
         late = c.deadline is not None and time.perf_counter() - started > c.deadline
-        nominal += self._delta
-        np.clip(nominal, self._lo, self._hi, out=nominal)
-        if not np.all(np.isfinite(nominal)):  # a non-finite update is dropped: the last plan flies
+        if not apply_update(nominal, self._delta, self._lo, self._hi):  # a non-finite update is dropped: the last plan flies
             return self.planned(t, estimate).with_status(worse(status, FALLBACK, DEADLINE if late else OK))
         if late:
             # The command was due at the deadline, before this result: the previous nominal advanced
@@ -321,13 +336,20 @@ class MPPIController:
             raise
         guides = self._policies.shape[0] > 0  # the guides also read a and yaw
         cols = ("state", "thrust", "body_rates") + (("a", "yaw") if guides else ())
-        ref = sample_reference(tracked, times, cols, safe, mass=m)
+        ref = self._sampled(0, tracked, times, cols)
         if ref is None or not guides:
             return None if ref is None else (ref, None, None)
         cols = ("state", "a", "yaw")
-        orig = ref if tracked is trajectory else sample_reference(trajectory, times, cols, safe, mass=m)
-        guide = ref if repaired is tracked else sample_reference(repaired, times, cols, safe, mass=m)
+        orig = ref if tracked is trajectory else self._sampled(1, trajectory, times, cols)
+        guide = ref if repaired is tracked else self._sampled(2, repaired, times, cols)
         return None if orig is None or guide is None else (ref, orig, guide)
+
+    def _sampled(self, i: int, trajectory, times: np.ndarray, cols: tuple[str, ...]):
+        """`trajectory` at `times` from reference window i (`mppi/window.py`), else sampled here
+        and checked (`sample_reference`: None in safe_mode when it is not finite)."""
+        m = self.vehicle.mass
+        rows = self._windows[i].sample(trajectory, times, m) if self._windows else None
+        return rows if rows is not None else sample_reference(trajectory, times, cols, self.safe_mode, mass=m)
 
     def _sent(self, t: float | None, cmd: Command) -> Command:
         """`cmd`, recorded as sent at t (the delay compensation's history) when t is known."""
@@ -454,13 +476,10 @@ class MPPIController:
     def _output(self, x: np.ndarray, u: np.ndarray, status: str = OK) -> Command:
         """The first nominal input made feasible (eqs. 13–15) and limited (Table I), with
         `status`; a non-finite result is the hover command, status "fallback" (or worse)."""
-        v, c = self.vehicle, self.config
-        fe = feasible_input(self._P, x[10], x[11], x[12], u[0], u[1], u[2], u[3], c.dt)
-        thrust = float(np.clip(fe[0], v.thrust_min, v.thrust_max))
-        rates = np.clip(np.array(fe[4:7]), self._lo[1:], self._hi[1:])
-        if not (np.isfinite(thrust) and np.all(np.isfinite(rates))):
+        out = np.empty(4)
+        if not limited_command(self._P, x, u, self.config.dt, self._lo, self._hi, out):
             return self._safe_command(worse(status, FALLBACK))
-        return Command(thrust, rates, status)
+        return Command(float(out[0]), out[1:], status)
 
     def _safe_command(self, status: str = FALLBACK) -> Command:
         """Hover thrust m g (within the thrust limits) and zero rates."""
@@ -476,6 +495,17 @@ class MPPIController:
             self.step(k * self.config.control_period, x, _Hover(self.vehicle.hover_thrust))
         self.reset(x, 0.0)
         self.last_inputs = None
+
+
+@njit(cache=True)
+def limited_command(P, x, u, dt, lo, hi, out):
+    """The input u made feasible at the state x's rates (eqs. 13–15) and limited to [lo, hi]
+    (thrust, rates): out = [F, ω_x, ω_y, ω_z]. False when a result is not finite."""
+    fe = feasible_input(P, x[10], x[11], x[12], u[0], u[1], u[2], u[3], dt)
+    out[0] = min(max(fe[0], lo[0]), hi[0])
+    for i in range(3):
+        out[1 + i] = min(max(fe[4 + i], lo[1 + i]), hi[1 + i])
+    return math.isfinite(fe[0]) and math.isfinite(fe[4]) and math.isfinite(fe[5]) and math.isfinite(fe[6])
 
 
 @njit(cache=True)
@@ -497,6 +527,42 @@ def resample_nominal(old, shift, ref_u, tail_reference, out):
                 continue
             right = old[i + 1, m] if i + 1 <= N - 1 else (ref_u[j, m] if tail_reference else old[N - 1, m])
             out[j, m] = (1.0 - f) * old[i, m] + f * right
+
+
+class _KernelInputs:
+    """The CPU kernel's inputs in its precision (`MPPIConfig.precision`): float64 passes the host's
+    arrays as they are; float32 keeps float32 copies, refreshed each iteration (`cast`), and the
+    float32 noise table. The noise δu comes back in the kernel's precision."""
+
+    def __init__(self, precision: str, C, std, lo, hi, means, base, N: int, K: int) -> None:
+        self.dtype = np.dtype(precision)
+        same = self.dtype == np.float64
+        self.Z = NORMALS if same else NORMALS32
+        self.C, self.std, self.lo, self.hi = (a if same else a.astype(self.dtype) for a in (C, std, lo, hi))
+        self.x0, self.u_prev = (None, None) if same else (np.zeros(13, self.dtype), np.zeros(4, self.dtype))
+        self.means = None if same else np.zeros(means.shape, self.dtype)
+        self.base = None if same else np.zeros(base.shape, self.dtype)
+        self.ref = None if same else np.zeros((N + 1, 13), self.dtype)
+        self._P = None
+        self.noise = np.zeros((K, N, 4), self.dtype)
+
+    def cast(self, out, a):
+        """a itself (float64), or a copied into `out` (float32)."""
+        if out is None:
+            return a
+        out[:] = a
+        return out
+
+    def vehicle(self, P):
+        if self.dtype == np.float64:
+            return P
+        if self._P is None:
+            self._P = np.zeros(P.shape, self.dtype)
+        self._P[:] = P
+        return self._P
+
+    def dt(self, dt: float):
+        return dt if self.dtype == np.float64 else self.dtype.type(dt)
 
 
 def _heading(q: np.ndarray) -> float:

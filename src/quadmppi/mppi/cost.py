@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ..model.dynamics import ONE, TWO
 from ..world.collision import META_RADIUS, clearance, obstacle_count, segment_in_collision
 from ..world.field import FM_ERR, FM_RADIUS, field_sd_clamped, field_sd_nearest, field_segment_sampled, sample_spacing
 from ..world.moving import chord_clearance, chord_hit
@@ -38,9 +39,9 @@ def quat_distance(qw, qx, qy, qz, rw, rx, ry, rz, metric):
     d = qw * rw + qx * rx + qy * ry + qz * rz
     d2 = d * d
     if metric == 0:
-        return 1.0 - d2
-    c = 2.0 * d2 - 1.0
-    c = -1.0 if c < -1.0 else (1.0 if c > 1.0 else c)
+        return ONE - d2
+    c = TWO * d2 - ONE
+    c = -ONE if c < -ONE else (ONE if c > ONE else c)
     return math.acos(c)
 
 

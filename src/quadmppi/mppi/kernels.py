@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from ..model.dynamics import P_SIZE, feasible_input, rk4_step
+from ..model.dynamics import ONE, P_SIZE, ZERO, feasible_input, rk4_step
 from ..world.collision import obstacle_count
 from ..world.field import FM_ERR, FM_RADIUS, field_sd_clamped, field_sd_nearest
 from .cost import C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
@@ -146,9 +146,9 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
             c += 1
         k0 = bounds[c] + (blk - first[c]) * LANES
         n = min(LANES, bounds[c + 1] - k0)
-        W = np.empty((ROWS, LANES))
-        D = np.empty((N, 4, LANES))
-        E = np.empty(LANES)
+        W = np.empty((ROWS, LANES), x0.dtype)  # the kernel's precision: x0's (float64 or float32)
+        D = np.empty((N, 4, LANES), x0.dtype)
+        E = np.empty(LANES, x0.dtype)
         for i in range(LANES):
             for r in range(13):
                 W[r, i] = x0[r]
@@ -170,7 +170,7 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
             bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
             rj = to_fixed_tuple(ref[j + 1], 13)
             for i in range(n):
-                z = 0.0 if k0 + i == bounds[c] else 1.0  # the component's mean itself
+                z = ZERO if k0 + i == bounds[c] else ONE  # the component's mean itself
                 u0 = _clip(m0 + s0 * D[j, 0, i] * z, l0, h0)
                 u1 = _clip(m1 + s1 * D[j, 1, i] * z, l1, h1)
                 u2 = _clip(m2 + s2 * D[j, 2, i] * z, l2, h2)
@@ -294,20 +294,59 @@ def adapt_temperature(costs, shift, lam, target, lam_min, lam_max, weights):
     return lam, ess
 
 
-@njit(cache=True)
-def weighted_sum(weights, noise, delta):
-    """Eq. 5: delta = Σ_k ω_k δu^k, serial over k in a fixed order (the same sum whatever the
-    thread count)."""
-    K, N, M = noise.shape
-    for j in range(N):
-        for m in range(M):
-            delta[j, m] = 0.0
-    for k in range(K):
+SUM_BLOCK = 128  # rollouts per partial sum of eq. 5 (`weighted_sum`)
+
+
+@njit(cache=True, inline="always")
+def _block_sum(weights, flat, b, out):
+    """out[b] = Σ ω_k δu^k over the rollouts of block b, in order of k (flat: noise as (K, N·4),
+    so that the inner loop runs over contiguous memory and vectorises)."""
+    K, L = flat.shape
+    for i in range(L):
+        out[b, i] = 0.0
+    for k in range(b * SUM_BLOCK, min(K, (b + 1) * SUM_BLOCK)):
         w = weights[k]
         if w > 0.0:
-            for j in range(N):
-                for m in range(M):
-                    delta[j, m] += w * noise[k, j, m]
+            for i in range(L):
+                out[b, i] += w * flat[k, i]
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def weighted_sum(weights, noise, delta):
+    """Eq. 5: delta = Σ_k ω_k δu^k, in float64 whatever the noise's precision.
+
+    Partial sums over fixed blocks of SUM_BLOCK rollouts (in parallel when there are more than
+    four), then the blocks added in order: the same sum whatever the thread count."""
+    K, N, M = noise.shape
+    flat = noise.reshape(K, N * M)
+    B = (K + SUM_BLOCK - 1) // SUM_BLOCK
+    part = np.empty((B, N * M))
+    if B > 4:
+        for b in prange(B):
+            _block_sum(weights, flat, b, part)
+    else:  # a parallel launch costs more than these few blocks
+        for b in range(B):
+            _block_sum(weights, flat, b, part)
+    out = delta.reshape(N * M)
+    for i in range(N * M):
+        s = 0.0
+        for b in range(B):
+            s += part[b, i]
+        out[i] = s
+
+
+@njit(cache=True)
+def apply_update(nominal, delta, lo, hi):
+    """nominal ← clip(nominal + delta, lo, hi) in place (eq. 5 and the input limits); False when
+    a result is not finite (the caller then drops the update: nominal is not to be used)."""
+    ok = True
+    for j in range(nominal.shape[0]):
+        for m in range(nominal.shape[1]):
+            v = nominal[j, m] + delta[j, m]
+            if not math.isfinite(v):
+                ok = False
+            nominal[j, m] = lo[m] if v < lo[m] else (hi[m] if v > hi[m] else v)
+    return ok
 
 
 @njit(cache=True)

@@ -38,6 +38,8 @@ def normal_table(bits: int = NORMAL_BITS) -> np.ndarray:
 
 NORMALS = normal_table()
 NORMALS.setflags(write=False)
+NORMALS32 = NORMALS.astype(np.float32)  # the float32 kernel's table (rounding keeps it antisymmetric)
+NORMALS32.setflags(write=False)
 
 
 @_jit

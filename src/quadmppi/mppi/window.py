@@ -1,0 +1,101 @@
+"""The reference window of an iteration, served from a longer sampled stretch of the reference.
+
+Every iteration needs the reference at t_plan + j·dt, j = 0..N. The plan time advances by one
+control period h per step and dt is a whole number of periods (5 in the default), so an
+iteration's times lie on the grid t0 + m·h of an earlier one's. Sampling a trajectory costs
+tens of microseconds whatever the number of times (NumPy calls, flatness), a sixth of an
+iteration at K = 896. So `ReferenceWindow` samples a stretch of grid points beyond the horizon at
+once and serves the following iterations by indexing; a time off the grid (an irregular
+step: more than 1e-6 h away from a grid point), beyond the stretch, another trajectory
+object or another mass samples a new stretch. A served row is the trajectory's value at the
+grid time, within 1e-6 h (1e-8 s at 100 Hz) of the time asked for.
+
+Where a stretch served no iteration but its first (irregular steps), the next
+`BACKOFF` iterations sample their own times: the window then costs nothing. A stretch that
+is not finite everywhere (or whose sampling raises) is not kept: those
+iterations sample their own times, so a reference that fails only beyond the horizon, and
+`safe_mode`'s handling of one that fails within it, are as without the window.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..command import sample_reference
+
+COLUMNS = ("state", "thrust", "a", "yaw")  # what the controller reads (body rates: state[:, 10:13])
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Reference rows at an iteration's times (the columns of a `ReferenceSample` it reads)."""
+
+    state: np.ndarray  # (n, 13)
+    thrust: np.ndarray  # (n,) N
+    a: np.ndarray  # (n, 3) m/s²
+    yaw: np.ndarray  # (n,) rad
+
+    @property
+    def body_rates(self) -> np.ndarray:
+        return self.state[:, 10:13]
+
+
+class ReferenceWindow:
+    """A sampled stretch of one trajectory on the grid t0 + m·h, m = 0..rows−1 (module docstring)."""
+
+    BACKOFF = 20  # iterations sampled directly after a stretch that served only its own
+
+    def __init__(self, h: float, rows: int) -> None:
+        self.h = float(h)
+        self.rows = int(rows)
+        self._key = None  # (trajectory, mass) of the stretch
+        self._t0 = 0.0
+        self._stretch = None  # Rows over the grid
+        self._served = 0  # iterations the stretch has served
+        self._skip = 0  # iterations left to sample directly (irregular steps: a stretch would not pay)
+
+    def sample(self, trajectory, times: np.ndarray, mass: float) -> Rows | None:
+        """The rows at `times` (1-D, evenly spaced, increasing) from the stretch, sampling a new
+        one when needed; None when it does not serve them (the caller samples `times` itself)."""
+        idx = self._grid_slice(trajectory, times, mass)
+        if idx is None:
+            if self._stretch is not None and self._served <= 1:
+                self._skip = self.BACKOFF
+            self._stretch = None
+            if self._skip > 0:
+                self._skip -= 1
+                return None
+            grid = times[0] + np.arange(self.rows) * self.h
+            if grid[-1] < times[-1]:
+                return None  # the horizon is longer than the stretch: nothing to gain
+            s = sample_reference(trajectory, grid, COLUMNS, True, mass=mass)
+            if s is None:
+                return None
+            self._key, self._t0, self._served = (trajectory, mass), float(times[0]), 0
+            self._stretch = Rows(s.state, s.thrust, s.a, s.yaw)
+            idx = self._grid_slice(trajectory, times, mass)
+            if idx is None:
+                return None
+        self._served += 1
+        s = self._stretch
+        c = np.ascontiguousarray  # (the kernels take contiguous arrays)
+        return Rows(c(s.state[idx]), c(s.thrust[idx]), c(s.a[idx]), c(s.yaw[idx]))
+
+    def _grid_slice(self, trajectory, times: np.ndarray, mass: float) -> slice | None:
+        """The slice of the stretch's grid at `times`, or None when they are not on it."""
+        if self._stretch is None or self._key[0] is not trajectory or self._key[1] != mass:
+            return None
+        n = times.shape[0]
+        q0 = (times[0] - self._t0) / self.h
+        qs = (times[-1] - times[0]) / (self.h * (n - 1)) if n > 1 else 1.0  # the stride, in grid points
+        m0, step = round(q0), round(qs)
+        if abs(q0 - m0) > 1e-6 or abs(qs - step) * (n - 1) > 1e-6 or m0 < 0 or step < 1:
+            return None
+        last = m0 + step * (n - 1)
+        return slice(m0, last + 1, step) if last < self.rows else None
+
+    def clear(self) -> None:
+        self._key = None
+        self._stretch = None
+        self._skip = 0
