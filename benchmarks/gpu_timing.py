@@ -60,7 +60,7 @@ def _inputs(ctrl, cfg, pos, vel, seed):
 def equivalence(K: int = 1024, N: int = 15, steps: int = 20) -> dict:
     """CPU against CUDA for the same inputs; a dict of the largest differences and `ok`."""
     out = {"K": K, "N": N, "cases": {}, "ok": True}
-    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA)
+    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, precision="float64")  # the CUDA kernel is float64: compared with the CPU one
     veh = qm.VehicleParams.paper_sim()
     for i, (name, (scene, pos, vel)) in enumerate(CASES.items()):
         ctrl = MPPIController(veh, cfg, scene=qm.scenes.get(scene) if scene else None, backend="cuda")

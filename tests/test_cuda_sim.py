@@ -46,7 +46,7 @@ def _env(**extra: str) -> dict[str, str]:
 def _case(scene_name, K, N, pos, vel, seed):
     """Inputs of one kernel call, built from a controller's own packed arrays (with a scene: its
     distance field, and two guide blocks of 4 rollouts around perturbed copies of the nominal)."""
-    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, guide_rollouts=4, global_guide=False)
+    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, guide_rollouts=4, global_guide=False, precision="float64")
     scene = qm.scenes.get(scene_name) if scene_name else None
     ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
     rng = np.random.default_rng(seed)
@@ -95,7 +95,8 @@ CTRL = dict(scene="pillar", trajectory="pillar_line", t0=2.35, y=1.15, steps=3, 
 
 def _controller_case():
     """A few `step`s of a CPU controller beside the pillar, from states near the reference."""
-    cfg = MPPIConfig(K=CTRL["K"], N=CTRL["N"], sigma=SIGMA, guide_rollouts=CTRL["guide_rollouts"], global_guide=False)
+    cfg = MPPIConfig(K=CTRL["K"], N=CTRL["N"], sigma=SIGMA, guide_rollouts=CTRL["guide_rollouts"], global_guide=False,
+                     precision="float64")  # the CUDA kernel's precision: the CPU controller it is compared with
     traj = qm.trajectories.get(CTRL["trajectory"])
     times = CTRL["t0"] + 0.01 * np.arange(CTRL["steps"])
     states = traj.sample(times, mass=qm.VehicleParams.paper_sim().mass).state.copy()

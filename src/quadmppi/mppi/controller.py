@@ -498,6 +498,16 @@ class MPPIController:
 
 
 @njit(cache=True)
+def copy_into(out, a):
+    """out = a element by element, converted to out's type (C-contiguous arrays of one size);
+    unlike NumPy's cast, a float64 beyond float32's range becomes ±inf without a warning."""
+    o = out.reshape(out.size)
+    s = a.reshape(a.size)
+    for i in range(o.size):
+        o[i] = s[i]
+
+
+@njit(cache=True)
 def limited_command(P, x, u, dt, lo, hi, out):
     """The input u made feasible at the state x's rates (eqs. 13–15) and limited to [lo, hi]
     (thrust, rates): out = [F, ω_x, ω_y, ω_z]. False when a result is not finite."""
@@ -547,10 +557,11 @@ class _KernelInputs:
         self.noise = np.zeros((K, N, 4), self.dtype)
 
     def cast(self, out, a):
-        """a itself (float64), or a copied into `out` (float32)."""
+        """a itself (float64), or a copied into `out` (float32; beyond its range ±inf, which the
+        kernel's cost cap takes as it takes a float64 overflow)."""
         if out is None:
             return a
-        out[:] = a
+        copy_into(out, a if a.flags.c_contiguous else np.ascontiguousarray(a))
         return out
 
     def vehicle(self, P):
@@ -558,8 +569,7 @@ class _KernelInputs:
             return P
         if self._P is None:
             self._P = np.zeros(P.shape, self.dtype)
-        self._P[:] = P
-        return self._P
+        return self.cast(self._P, P)
 
     def dt(self, dt: float):
         return dt if self.dtype == np.float64 else self.dtype.type(dt)
