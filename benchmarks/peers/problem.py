@@ -65,6 +65,8 @@ class Problem:
     u_min: np.ndarray  # (4,)
     u_max: np.ndarray  # (4,)
     hover: np.ndarray  # (4,)
+    drag_linear: float = 0.0  # N s/m (quadmppi's rollout model has drag since issue #12)
+    drag_quadratic: float = 0.0  # N s²/m²
 
     @classmethod
     def from_quadmppi(cls, vehicle, config) -> "Problem":
@@ -81,6 +83,7 @@ class Problem:
             u_min=np.array([vehicle.thrust_min, -vehicle.omega_xy_max, -vehicle.omega_xy_max, -vehicle.omega_z_max]),
             u_max=np.array([vehicle.thrust_max, vehicle.omega_xy_max, vehicle.omega_xy_max, vehicle.omega_z_max]),
             hover=np.array([vehicle.hover_thrust, 0.0, 0.0, 0.0]),
+            drag_linear=vehicle.drag_linear, drag_quadratic=vehicle.drag_quadratic,
         )
 
 
@@ -129,8 +132,9 @@ class Model:
         ])
         return f, self.ops.stack([tx, ty, tz]), sent
 
-    def derivative(self, x, f, tau):
-        """Eq. 6: ẋ (..., 13) for collective thrust f (...) and body torque τ (..., 3)."""
+    def derivative(self, x, f, tau, kd):
+        """Eq. 6 with drag: ẋ (..., 13) for collective thrust f (...), body torque τ (..., 3) and
+        the drag rate kd = (k₁ + k₂‖v‖)/m (...) [1/s]."""
         qw, qx, qy, qz = x[..., 3], x[..., 4], x[..., 5], x[..., 6]
         wx, wy, wz = x[..., 10], x[..., 11], x[..., 12]
         a = f / self.p.mass
@@ -141,21 +145,24 @@ class Model:
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy - qx * wz + qz * wx),
             0.5 * (qw * wz + qx * wy - qy * wx),
-            a * 2.0 * (qx * qz + qw * qy),
-            a * 2.0 * (qy * qz - qw * qx),
-            a * (1.0 - 2.0 * (qx * qx + qy * qy)) - self.p.gravity,
+            a * 2.0 * (qx * qz + qw * qy) - kd * x[..., 7],
+            a * 2.0 * (qy * qz - qw * qx) - kd * x[..., 8],
+            a * (1.0 - 2.0 * (qx * qx + qy * qy)) - kd * x[..., 9] - self.p.gravity,
             (tau[..., 0] - gx) / self.Jx,
             (tau[..., 1] - gy) / self.Jy,
             (tau[..., 2] - gz) / self.Jz,
         ])
 
     def rk4_step(self, x, f, tau):
-        """One classical RK4 step over dt with (f, τ) held; the quaternion renormalised."""
+        """One classical RK4 step over dt with (f, τ) and the drag rate (at the step's start) held;
+        the quaternion renormalised (quadmppi's `rk4_step`)."""
         dt = self.p.dt
-        k1 = self.derivative(x, f, tau)
-        k2 = self.derivative(x + 0.5 * dt * k1, f, tau)
-        k3 = self.derivative(x + 0.5 * dt * k2, f, tau)
-        k4 = self.derivative(x + dt * k3, f, tau)
+        vx, vy, vz = x[..., 7], x[..., 8], x[..., 9]
+        kd = (self.p.drag_linear + self.p.drag_quadratic * self.ops.sqrt(vx * vx + vy * vy + vz * vz)) / self.p.mass
+        k1 = self.derivative(x, f, tau, kd)
+        k2 = self.derivative(x + 0.5 * dt * k1, f, tau, kd)
+        k3 = self.derivative(x + 0.5 * dt * k2, f, tau, kd)
+        k4 = self.derivative(x + dt * k3, f, tau, kd)
         y = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         qw, qx, qy, qz = y[..., 3], y[..., 4], y[..., 5], y[..., 6]
         n = 1.0 / self.ops.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
