@@ -227,31 +227,85 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
             costs[k] = cst if math.isfinite(cst) else COST_CAP
 
 
-@njit(cache=True)
-def softmin_weights(costs, shift, lam, weights):
-    """Eq. 4 with the mixture's importance correction: ω_k ∝ exp(−S_k/λ − shift_k), Σω = 1.
+WEIGHT_BLOCK = 1024  # rollouts per partial sum of eq. 4's normalisation (`softmin_weights`)
 
-    shift (K,) is `guides.mixture_shift` (all zeros without guides: then ω_k =
-    exp(−(S_k − ρ)/λ)/η with ρ = min S, eq. 4 exactly). Serial over k in a fixed order. A NaN
-    or infinite cost counts as COST_CAP, so a non-finite rollout gets no weight and all of them
-    non-finite still give finite weights. Returns the effective sample size 1/Σω².
-    """
-    K = costs.shape[0]
+
+@njit(cache=True, inline="always")
+def _exponents(costs, shift, lam, weights, b):
+    """weights[k] = −S_k/λ − shift_k over block b (a non-finite cost as COST_CAP); their maximum."""
     top = -math.inf
-    for k in range(K):
+    for k in range(b * WEIGHT_BLOCK, min(costs.shape[0], (b + 1) * WEIGHT_BLOCK)):
         c = costs[k] if costs[k] < COST_CAP else COST_CAP  # also catches NaN
         z = -c / lam - shift[k]
         weights[k] = z
         top = z if z > top else top
-    eta = 0.0
-    for k in range(K):
+    return top
+
+
+@njit(cache=True, inline="always")
+def _exp_sum(weights, top, b):
+    """weights[k] = exp(weights[k] − top) over block b; their sum, in order of k."""
+    s = 0.0
+    for k in range(b * WEIGHT_BLOCK, min(weights.shape[0], (b + 1) * WEIGHT_BLOCK)):
         w = math.exp(weights[k] - top)
         weights[k] = w
-        eta += w
+        s += w
+    return s
+
+
+@njit(cache=True, inline="always")
+def _scale_square_sum(weights, scale, b):
+    """weights[k] *= scale over block b; Σ weights[k]², in order of k."""
+    s = 0.0
+    for k in range(b * WEIGHT_BLOCK, min(weights.shape[0], (b + 1) * WEIGHT_BLOCK)):
+        w = weights[k] * scale
+        weights[k] = w
+        s += w * w
+    return s
+
+
+@njit(cache=True, parallel=True, nogil=True)
+def softmin_weights(costs, shift, lam, weights):
+    """Eq. 4 with the mixture's importance correction: ω_k ∝ exp(−S_k/λ − shift_k), Σω = 1.
+
+    shift (K,) is `guides.mixture_shift` (all zeros without guides: then ω_k =
+    exp(−(S_k − ρ)/λ)/η with ρ = min S, eq. 4 exactly). A NaN or infinite cost counts as
+    COST_CAP, so a non-finite rollout gets no weight and all of them non-finite still give finite
+    weights. Returns the effective sample size 1/Σω². The sums run over fixed blocks of
+    WEIGHT_BLOCK rollouts (in parallel beyond two blocks), added in block order: the same
+    weights whatever the thread count.
+    """
+    K = costs.shape[0]
+    B = (K + WEIGHT_BLOCK - 1) // WEIGHT_BLOCK
+    part = np.empty(B)
+    if B > 2:
+        for b in prange(B):
+            part[b] = _exponents(costs, shift, lam, weights, b)
+    else:
+        for b in range(B):
+            part[b] = _exponents(costs, shift, lam, weights, b)
+    top = -math.inf
+    for b in range(B):
+        top = part[b] if part[b] > top else top
+    if B > 2:
+        for b in prange(B):
+            part[b] = _exp_sum(weights, top, b)
+    else:
+        for b in range(B):
+            part[b] = _exp_sum(weights, top, b)
+    eta = 0.0
+    for b in range(B):
+        eta += part[b]
+    scale = 1.0 / eta
+    if B > 2:
+        for b in prange(B):
+            part[b] = _scale_square_sum(weights, scale, b)
+    else:
+        for b in range(B):
+            part[b] = _scale_square_sum(weights, scale, b)
     ess = 0.0
-    for k in range(K):
-        weights[k] /= eta
-        ess += weights[k] * weights[k]
+    for b in range(B):
+        ess += part[b]
     return 1.0 / ess
 
 
