@@ -47,8 +47,9 @@ class MPPIController:
        its wrench and thrust scale into the rollout model, and predict the state through the
        commands still in flight (the known command and estimate delays);
     2. re-sample the nominal at the new prediction times t + j·dt by linear interpolation
-       (Sec. IV-B);
-    3. roll out K perturbed sequences through the rollout model and weight them (eq. 4);
+       (Sec. IV-B), and read the reference there (from a sampled stretch: `mppi/window.py`);
+    3. roll out K perturbed sequences through the rollout model, in `config.precision`, and
+       weight them (eq. 4);
     4. update the nominal (eq. 5) and return its first input made feasible (eqs. 13–15) and
        limited to the vehicle's thrust and rate limits.
     `MPPIConfig(disturbance_observer=False, delay_compensation=False)` leaves out stage 1.
@@ -326,7 +327,7 @@ class MPPIController:
         """(ref, orig, guide): the samples at `times` of what the tracking cost follows, of the
         reference and of its repair (the guides'; None without guides), checked finite. None in
         `safe_mode` when one is not (or the trajectory raises); without it, the ValueError."""
-        c, m, safe = self.config, self.vehicle.mass, self.safe_mode
+        c, safe = self.config, self.safe_mode
         try:
             repaired = self._tracked(trajectory, t)
             tracked = self._dead_ends(trajectory, repaired) if c.track_guide else trajectory
