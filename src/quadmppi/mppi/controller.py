@@ -16,7 +16,7 @@ from ..model.dynamics import P_ETA, feasible_input
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
 from .cost import C_SPACING, pack_cost
-from .guides import GUIDE_GLOBAL, guide_sequences, mixture_shift, policy_codes
+from .guides import guide_sequences, mixture_shift, policy_codes
 from .kernels import adapt_temperature, apply_update, rollout_costs, softmin_weights, weighted_sum
 from .noise import NORMALS, NORMALS32, iteration_key
 from .observer import CommandHistory, DisturbanceEstimate, DisturbanceObserver, predict_forward
@@ -153,8 +153,8 @@ class MPPIController:
         # the rollouts' floats: the config's on the CPU; the CUDA kernel is float64 (its results are
         # checked against the CPU's float64 kernel, tests/test_cuda_sim.py)
         self.precision = c.precision if backend == "cpu" else "float64"
-        self._kernel = _KernelInputs(self.precision, self._C, self._std, self._lo, self._hi, self._means, self._base,
-                                     c.N, c.K)
+        self._kernel = _KernelInputs(self.precision, self._P, self._C, self._std, self._lo, self._hi, self._means,
+                                     self._base, c.dt, c.N, c.K)
         self._noise = self._kernel.noise
         self.last_ess = float("nan")
         self.last_lambda = float("nan")
@@ -240,9 +240,9 @@ class MPPIController:
         else:
             kn = self._kernel
             rollout_costs(
-                kn.vehicle(self._P), kn.C, self._S, self._F, self._Q, kn.Z, kn.cast(kn.x0, x), kn.cast(kn.means, means),
+                kn.cast(kn.P, self._P), kn.C, self._S, self._F, self._Q, kn.Z, kn.cast(kn.x0, x), kn.cast(kn.means, means),
                 self._bounds, kn.cast(kn.base, self._base), kn.cast(kn.u_prev, self.state.u_prev),
-                kn.cast(kn.ref, ref.state), kn.std, kn.lo, kn.hi, kn.dt(c.dt), key, self._noise, self._costs, self._maha,
+                kn.cast(kn.ref, ref.state), kn.std, kn.lo, kn.hi, kn.dt, key, self._noise, self._costs, self._maha,
             )
         if self._policies.shape[0] and c.guide_correction:
             mixture_shift(self._maha, self._alpha, self._shift)
@@ -545,35 +545,26 @@ class _KernelInputs:
     arrays as they are; float32 keeps float32 copies, refreshed each iteration (`cast`), and the
     float32 noise table. The noise δu comes back in the kernel's precision."""
 
-    def __init__(self, precision: str, C, std, lo, hi, means, base, N: int, K: int) -> None:
+    def __init__(self, precision: str, P, C, std, lo, hi, means, base, dt: float, N: int, K: int) -> None:
         self.dtype = np.dtype(precision)
         same = self.dtype == np.float64
         self.Z = NORMALS if same else NORMALS32
         self.C, self.std, self.lo, self.hi = (a if same else a.astype(self.dtype) for a in (C, std, lo, hi))
-        self.x0, self.u_prev = (None, None) if same else (np.zeros(13, self.dtype), np.zeros(4, self.dtype))
-        self.means = None if same else np.zeros(means.shape, self.dtype)
-        self.base = None if same else np.zeros(base.shape, self.dtype)
-        self.ref = None if same else np.zeros((N + 1, 13), self.dtype)
-        self._P = None
+        self.dt = dt if same else self.dtype.type(dt)
+        # float32 copies of what changes every iteration (None: float64 passes the host's array)
+        self.P, self.x0, self.u_prev, self.means, self.base, self.ref = (
+            (None,) * 6 if same else
+            tuple(np.zeros(shape, self.dtype) for shape in (P.shape, 13, 4, means.shape, base.shape, (N + 1, 13))))
         self.noise = np.zeros((K, N, 4), self.dtype)
 
-    def cast(self, out, a):
-        """a itself (float64), or a copied into `out` (float32; beyond its range ±inf, which the
-        kernel's cost cap takes as it takes a float64 overflow)."""
+    @staticmethod
+    def cast(out, a):
+        """a itself (out None: float64), or a copied into `out` (float32; beyond its range ±inf,
+        which the kernel's cost cap takes as it takes a float64 overflow)."""
         if out is None:
             return a
         copy_into(out, a if a.flags.c_contiguous else np.ascontiguousarray(a))
         return out
-
-    def vehicle(self, P):
-        if self.dtype == np.float64:
-            return P
-        if self._P is None:
-            self._P = np.zeros(P.shape, self.dtype)
-        return self.cast(self._P, P)
-
-    def dt(self, dt: float):
-        return dt if self.dtype == np.float64 else self.dtype.type(dt)
 
 
 def _heading(q: np.ndarray) -> float:

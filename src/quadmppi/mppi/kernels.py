@@ -122,7 +122,6 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
     # loop over lanes — the same scalar model and cost functions as `rollout_one` — has no loads
     # that may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
-    K = costs.shape[0]
     N = means.shape[1]
     G1 = means.shape[0]
     Pt = to_fixed_tuple(P, P_SIZE)
@@ -231,37 +230,27 @@ WEIGHT_BLOCK = 1024  # rollouts per partial sum of eq. 4's normalisation (`softm
 
 
 @njit(cache=True, inline="always")
-def _exponents(costs, shift, lam, weights, b):
-    """weights[k] = −S_k/λ − shift_k over block b (a non-finite cost as COST_CAP); their maximum."""
-    top = -math.inf
+def _weight_pass(p, costs, shift, lam, weights, arg, b):
+    """Pass p of `softmin_weights` over the rollouts of block b, in order of k:
+    0: weights[k] = −S_k/λ − shift_k (a non-finite cost as COST_CAP), returns their maximum;
+    1: weights[k] = exp(weights[k] − arg) (arg: the maximum), returns their sum;
+    2: weights[k] *= arg (arg: 1/η), returns Σ weights[k]²."""
+    r = -math.inf if p == 0 else 0.0
     for k in range(b * WEIGHT_BLOCK, min(costs.shape[0], (b + 1) * WEIGHT_BLOCK)):
-        c = costs[k] if costs[k] < COST_CAP else COST_CAP  # also catches NaN
-        z = -c / lam - shift[k]
-        weights[k] = z
-        top = z if z > top else top
-    return top
-
-
-@njit(cache=True, inline="always")
-def _exp_sum(weights, top, b):
-    """weights[k] = exp(weights[k] − top) over block b; their sum, in order of k."""
-    s = 0.0
-    for k in range(b * WEIGHT_BLOCK, min(weights.shape[0], (b + 1) * WEIGHT_BLOCK)):
-        w = math.exp(weights[k] - top)
-        weights[k] = w
-        s += w
-    return s
-
-
-@njit(cache=True, inline="always")
-def _scale_square_sum(weights, scale, b):
-    """weights[k] *= scale over block b; Σ weights[k]², in order of k."""
-    s = 0.0
-    for k in range(b * WEIGHT_BLOCK, min(weights.shape[0], (b + 1) * WEIGHT_BLOCK)):
-        w = weights[k] * scale
-        weights[k] = w
-        s += w * w
-    return s
+        if p == 0:
+            c = costs[k] if costs[k] < COST_CAP else COST_CAP  # also catches NaN
+            z = -c / lam - shift[k]
+            weights[k] = z
+            r = z if z > r else r
+        elif p == 1:
+            w = math.exp(weights[k] - arg)
+            weights[k] = w
+            r += w
+        else:
+            w = weights[k] * arg
+            weights[k] = w
+            r += w * w
+    return r
 
 
 @njit(cache=True, parallel=True, nogil=True)
@@ -271,42 +260,26 @@ def softmin_weights(costs, shift, lam, weights):
     shift (K,) is `guides.mixture_shift` (all zeros without guides: then ω_k =
     exp(−(S_k − ρ)/λ)/η with ρ = min S, eq. 4 exactly). A NaN or infinite cost counts as
     COST_CAP, so a non-finite rollout gets no weight and all of them non-finite still give finite
-    weights. Returns the effective sample size 1/Σω². The sums run over fixed blocks of
-    WEIGHT_BLOCK rollouts (in parallel beyond two blocks), added in block order: the same
-    weights whatever the thread count.
+    weights. Returns the effective sample size 1/Σω². Three passes (`_weight_pass`) over fixed
+    blocks of WEIGHT_BLOCK rollouts (in parallel beyond two blocks), each block's result combined
+    in block order: the same weights whatever the thread count.
     """
     K = costs.shape[0]
     B = (K + WEIGHT_BLOCK - 1) // WEIGHT_BLOCK
     part = np.empty(B)
-    if B > 2:
-        for b in prange(B):
-            part[b] = _exponents(costs, shift, lam, weights, b)
-    else:
+    arg = 0.0
+    for p in range(3):
+        if B > 2:
+            for b in prange(B):
+                part[b] = _weight_pass(p, costs, shift, lam, weights, arg, b)
+        else:  # a parallel launch costs more than these few blocks
+            for b in range(B):
+                part[b] = _weight_pass(p, costs, shift, lam, weights, arg, b)
+        r = -math.inf if p == 0 else 0.0
         for b in range(B):
-            part[b] = _exponents(costs, shift, lam, weights, b)
-    top = -math.inf
-    for b in range(B):
-        top = part[b] if part[b] > top else top
-    if B > 2:
-        for b in prange(B):
-            part[b] = _exp_sum(weights, top, b)
-    else:
-        for b in range(B):
-            part[b] = _exp_sum(weights, top, b)
-    eta = 0.0
-    for b in range(B):
-        eta += part[b]
-    scale = 1.0 / eta
-    if B > 2:
-        for b in prange(B):
-            part[b] = _scale_square_sum(weights, scale, b)
-    else:
-        for b in range(B):
-            part[b] = _scale_square_sum(weights, scale, b)
-    ess = 0.0
-    for b in range(B):
-        ess += part[b]
-    return 1.0 / ess
+            r = (part[b] if part[b] > r else r) if p == 0 else r + part[b]
+        arg = r if p == 0 else 1.0 / r  # the maximum; 1/η; the ESS
+    return arg
 
 
 @njit(cache=True)
