@@ -463,3 +463,27 @@ def test_segment_bound_stops_early_only_when_the_motion_is_clear_by_enough():
             full = fd.field_segment_clearance(f.packed, *a, *b, 0.0)
             assert v == full or (v <= 0.0 and full <= 0.0)
     assert 100 < early < 3000
+
+
+def test_box_bound_is_below_every_read_in_the_box():
+    """`field_box_bound` (the CPU kernel's broad phase) is at most every nearest-sample read and
+    every interpolant at points of the box, boxes reaching past the field's faces included; −inf
+    for a non-finite box or one needing more blocks than allowed; and it proves far boxes clear."""
+    scene = Scene(cylinders=(Cylinder([0, 0], 0.4, z_max=3.0),), walls=(Wall([-2, 1], [2, 1], z_max=3.0),))
+    f = DistanceField.from_scene(scene, resolution=0.1, cap=1.5)
+    F = f.packed
+    rng = np.random.default_rng(3)
+    positive = negative = 0
+    for _ in range(400):
+        lo = rng.uniform(f.origin - 1.0, f.upper + 0.5)
+        hi = lo + rng.uniform(0.0, 1.5, 3) * (rng.uniform(size=3) < 0.9)
+        b = fd.field_box_bound(F, *lo, *hi, 10**6)
+        assert b > -np.inf
+        positive += b > 0.5
+        negative += b < 0.0
+        for p in rng.uniform(lo, hi, (40, 3)):
+            assert b <= fd.field_sd_nearest(F, *p) and b <= fd.field_sd_clamped(F, *p) + 1e-6
+    assert positive > 20 and negative > 20
+    assert fd.field_box_bound(F, 0.0, 0.0, 0.0, np.nan, 1.0, 1.0, 100) == -np.inf
+    assert fd.field_box_bound(F, 0.0, 0.0, -np.inf, 1.0, 1.0, 1.0, 100) == -np.inf
+    assert fd.field_box_bound(F, *f.origin, *f.upper, 1) == -np.inf  # the whole box: more than one block

@@ -25,7 +25,8 @@ C_CLEAR = 14  # weight of the graded clearance term
 C_MARGIN = 15  # margin of the graded clearance term [m]
 C_EXACT = 16  # 1: exact primitives for the rollouts' obstacle checks, 0: the distance field
 C_SPACING = 17  # spacing of the point tests along a step the field's end balls leave uncovered [m]; 0: field default
-C_SIZE = 18
+C_BROAD = 18  # 1: the CPU kernel's broad phase of the obstacle terms (kernels.rollout_costs); 0: lane by lane
+C_SIZE = 19
 
 _jit = njit(cache=True, inline="always")
 
@@ -178,12 +179,21 @@ def obstacle_cost(C, S, F, Q, j, ax, ay, az, bx, by, bz, ca, cb):
     obstacles are tested at their predicted positions over the step: `moving_step` on the
     chords of their motion in Q (made once an iteration). The vehicle radius (grown by the
     controller's margin) is S's."""
+    return obstacle_terms(C, S, F, Q, j, True, ax, ay, az, bx, by, bz, ca, cb)
+
+
+@_jit
+def obstacle_terms(C, S, F, Q, j, static, ax, ay, az, bx, by, bz, ca, cb):
+    """`obstacle_cost`, the static obstacles tested only when `static`. The CPU kernel's broad
+    phase leaves them out (and passes Q with only the moving obstacles near a block of
+    rollouts) where it has proved that they add nothing: no hit and a clearance beyond the
+    margin."""
     w = C[C_CLEAR]
     m = C[C_MARGIN]
     graded = w > 0.0 and m > 0.0
     hit = False
     c = math.inf
-    if obstacle_count(S) > 0:
+    if static and obstacle_count(S) > 0:
         if C[C_EXACT] != 0.0:
             hit, c = exact_step(S, graded, ax, ay, az, bx, by, bz)
         else:
@@ -194,8 +204,17 @@ def obstacle_cost(C, S, F, Q, j, ax, ay, az, bx, by, bz, ca, cb):
         hm, cm = moving_step(Q, j, S[0][META_RADIUS], graded, ax, ay, az, bx, by, bz)
         hit = hit or hm
         c = cm if cm < c else c
+    return obstacle_sum(C, hit, c)
+
+
+@_jit
+def obstacle_sum(C, hit, c):
+    """c_obs · 1[hit] + c_clear (1 − max(c, 0)/m)² if c < m: the terms of `obstacle_cost` from
+    its verdict and least clearance c."""
+    w = C[C_CLEAR]
+    m = C[C_MARGIN]
     s = C[C_OBS] if hit else 0.0
-    if graded and c < m:
+    if w > 0.0 and m > 0.0 and c < m:
         e = 1.0 - (c if c > 0.0 else 0.0) / m
         s += w * e * e
     return s
@@ -212,4 +231,5 @@ def pack_cost(cfg) -> np.ndarray:
     c[C_CLEAR] = cfg.c_clear
     c[C_MARGIN] = cfg.clearance_margin
     c[C_EXACT] = 1.0 if cfg.collision_check == "exact" else 0.0
+    c[C_BROAD] = 1.0  # the same costs either way (tests/test_moving.py): 0 is the reference path
     return c

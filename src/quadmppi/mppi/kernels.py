@@ -9,9 +9,12 @@ from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..model.dynamics import ONE, P_SIZE, ZERO, feasible_input, rk4_step
-from ..world.collision import obstacle_count
-from ..world.field import FM_ERR, FM_RADIUS, field_sd_clamped, field_sd_nearest
-from .cost import C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, end_clearance, has_obstacles, input_cost, obstacle_cost, tracking_cost
+from ..world.collision import META_RADIUS, obstacle_count
+from ..world.field import (FM_ERR, FM_RADIUS, field_box_bound, field_sd_clamped, field_sd_nearest,
+                           field_segment_sampled, sample_spacing)
+from ..world.moving import KIND_SPHERE, Q_C0, Q_C1, Q_GROW, Q_HALF, Q_KIND, Q_RADIUS, QCOLS, chord_apart, pair_hit
+from .cost import (C_BROAD, C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, C_SPACING, end_clearance, has_obstacles, input_cost,
+                   obstacle_cost, obstacle_sum, obstacle_terms, tracking_cost)
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
@@ -23,6 +26,11 @@ COST_CAP = 1e300  # the cost of a rollout whose cost is not finite
 LANES = 64  # rollouts per block of the CPU kernel
 R_U, R_PREV, R_COST, R_CLR = 13, 17, 20, 21  # rows of a block: state (13), last input (4), last position (3),
 ROWS = 22  # cost, the clearance carried from step to step (cost.obstacle_cost)
+# The broad phase of the obstacle terms (a block's step at a time): a bound is trusted only
+# beyond the threshold it must prove plus this slack [m] (the float32 kernel rounds the
+# clearances it stores), and the field's bound reads at most this many coarse blocks.
+CUT_SLACK = 1e-3
+CUT_BLOCKS = 64
 
 
 @njit(cache=True, inline="always")
@@ -84,6 +92,55 @@ def rollout_one(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo,
     costs[k] = s if math.isfinite(s) else COST_CAP
 
 
+# Not inlined (one compiled body per precision, a shorter compile of the kernel): the general
+# path of the kernel's obstacle terms, called once per block and step where it is needed.
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def obstacle_lanes(C, S, F, Qa, na, static, W, E, n):
+    """W[R_COST, i] += `cost.obstacle_terms` of lane i's step (from W[R_PREV] to W[0:3], the
+    field's clearances W[R_CLR] and E at its ends) against the static obstacles when `static`
+    and the first na chords of Qa, for the lanes i < n: lane by lane, for every case."""
+    Qj = Qa[:, :na]
+    for i in range(n):
+        W[R_COST, i] += obstacle_terms(C, S, F, Qj, 0, static, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
+                                       W[0, i], W[1, i], W[2, i], W[R_CLR, i], E[i])
+
+
+# Not inlined either: the moving obstacles' terms, called only for a block's step that some
+# obstacle's chord comes near (the broad phase), so its call costs little.
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
+def moving_lanes(Qa, na, r_body, graded, W, G, H, M, n):
+    """`cost.moving_step` for the lanes i < n of a block, term by term: H[i] |= the hit of lane
+    i's step against the first na chords of Qa (`world.moving.chord_hit`), and with `graded`
+    G[i] = min(G[i], their clearance at its end (`chord_clearance`)); M is scratch."""
+    for i in range(n):
+        M[i] = math.inf
+    for q in range(na):  # `world.moving.chord_hit` and `chord_clearance`, obstacle by obstacle
+        kind, rad, half = Qa[0, q, Q_KIND], Qa[0, q, Q_RADIUS], Qa[0, q, Q_HALF]
+        rho = r_body + Qa[0, q, Q_GROW]
+        a0, a1, a2 = Qa[0, q, Q_C0], Qa[0, q, Q_C0 + 1], Qa[0, q, Q_C0 + 2]
+        b0, b1, b2 = Qa[0, q, Q_C1], Qa[0, q, Q_C1 + 1], Qa[0, q, Q_C1 + 2]
+        for i in range(n):
+            H[i] = H[i] or pair_hit(kind, rad, half, rho, W[R_PREV, i] - a0, W[R_PREV + 1, i] - a1,
+                                    W[R_PREV + 2, i] - a2, W[0, i] - b0, W[1, i] - b1, W[2, i] - b2)
+        if graded:
+            for i in range(n):
+                dx, dy, dz = W[0, i] - b0, W[1, i] - b1, W[2, i] - b2
+                if kind == KIND_SPHERE:
+                    d = math.sqrt(dx * dx + dy * dy + dz * dz) - rad
+                else:
+                    ha = math.sqrt(dx * dx + dy * dy) - rad
+                    hb = abs(dz) - half
+                    oa = ha if ha > 0.0 else 0.0
+                    ob = hb if hb > 0.0 else 0.0
+                    mm = ha if ha > hb else hb
+                    d = math.sqrt(oa * oa + ob * ob) + (mm if mm < 0.0 else 0.0)
+                M[i] = d if d < M[i] else M[i]
+    if graded:
+        for i in range(n):
+            cm = M[i] - r_body
+            G[i] = cm if cm < G[i] else G[i]
+
+
 @njit(cache=True, inline="always")
 def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
     """‖u − m‖² in units of σ: Σ_i ((u_i − m_i)/σ_i)² (terms with σ_i = 0 left out)."""
@@ -117,6 +174,14 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     table Q of `world.moving.moving_chords` for this horizon). Every step runs
     the same scalar functions as `rollout_one`, the CUDA kernel's thread body;
     tests/test_cuda_sim.py checks that both give the same costs and noise.
+
+    The obstacle terms have a broad phase (C[C_BROAD] = 1): for each block of LANES rollouts
+    and step, the box of their motions; the static field is left out of the step where
+    `field.field_box_bound` proves every read in the box beyond the graded margin (and the
+    refinement's reach), and each moving obstacle where `moving.chord_apart` proves it beyond
+    the vehicle radius plus that margin: terms that would be 0 are not computed. The rest runs
+    term by term over the lanes. The costs are those of `obstacle_cost` lane by lane (the
+    path C[C_BROAD] = 0 takes; tests/test_moving.py).
     """
     # Blocks of LANES rollouts of one component, one block per thread task. Within a block the
     # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
@@ -135,6 +200,16 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     r_field = F[0][FM_RADIUS]
     refine = C[C_CLEAR] > 0.0 and C[C_MARGIN] > 0.0
     near = C[C_MARGIN] + 2.0 * F[0][FM_ERR]
+    # the broad phase: a block's step is left out of the static field's terms when the field's
+    # bound over the box of its motions exceeds `cut_static` (no hit, no graded term, no
+    # refinement), and a moving obstacle when `chord_apart` holds at `cut_moving`
+    cut_static = (near if refine else 0.0) + CUT_SLACK
+    cut_moving = S[0][META_RADIUS] + (C[C_MARGIN] if refine else 0.0) + CUT_SLACK
+    nm = Q.shape[1]
+    broad = C[C_BROAD] != 0.0  # 0: every lane's step against everything (the reference path)
+    r_body = S[0][META_RADIUS]
+    err = F[0][FM_ERR]
+    spacing = C[C_SPACING] if C[C_SPACING] > 0.0 else sample_spacing(F, -1.0)  # as `cost.obstacle_terms`
     # the blocks of each component: component c has ceil(size_c / LANES) of them
     first = np.zeros(G1 + 1, np.int64)
     for c in range(G1):
@@ -156,6 +231,12 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
         c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])
         for i in range(LANES):
             W[R_CLR, i] = c0
+        Qa = np.empty((1, nm, QCOLS))  # the moving obstacles near this block at step j (chords)
+        cut_prev = False  # the last step's field reads were left out: W[R_CLR] is stale
+        G = np.empty(LANES)  # per lane: the least clearance of the step, its verdict, the moving
+        H = np.empty(LANES, np.bool_)  # obstacles' least distance, and the lanes whose end balls
+        M = np.empty(LANES)  # leave a gap (the fast path of `cost.obstacle_terms` below)
+        U = np.empty(LANES, np.int64)
         # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
         # from vectorising whatever loop they are in.
         for i in range(n):
@@ -189,20 +270,76 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
                 W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
                 W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
             if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
-                if use_field:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
-                    for i in range(n):  # loop for every lane, then refined for the few near an obstacle
+                # the box of the block's motions over this step; fin is NaN if a lane is not finite
+                lx = ly = lz = math.inf
+                hx = hy = hz = -math.inf
+                fin = ZERO
+                for i in range(n):
+                    a, b = W[R_PREV, i], W[0, i]
+                    lx, hx = min(lx, a, b), max(hx, a, b)
+                    a, b = W[R_PREV + 1, i], W[1, i]
+                    ly, hy = min(ly, a, b), max(hy, a, b)
+                    a, b = W[R_PREV + 2, i], W[2, i]
+                    lz, hz = min(lz, a, b), max(hz, a, b)
+                    fin += (W[0, i] - W[0, i]) + (W[1, i] - W[1, i]) + (W[2, i] - W[2, i]) + (
+                        W[R_PREV, i] - W[R_PREV, i]) + (W[R_PREV + 1, i] - W[R_PREV + 1, i]) + (
+                        W[R_PREV + 2, i] - W[R_PREV + 2, i])
+                boxed = fin == 0.0 and broad
+                cut = use_field and boxed and (
+                    field_box_bound(F, lx, ly, lz, hx, hy, hz, CUT_BLOCKS) - r_field > cut_static)
+                na = 0
+                for q in range(nm):
+                    if not (boxed and chord_apart(Q, j, q, cut_moving, lx, ly, lz, hx, hy, hz)):
+                        for col in range(QCOLS):
+                            Qa[0, na, col] = Q[j, q, col]
+                        na += 1
+                static = obstacle_count(S) > 0 and not cut
+                if use_field and not cut:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
+                    if cut_prev:  # loop for every lane, then refined for the few near an obstacle
+                        for i in range(n):  # (a cut step's reads were beyond the refinement's reach)
+                            W[R_CLR, i] = field_sd_nearest(F, W[R_PREV, i], W[R_PREV + 1, i],
+                                                           W[R_PREV + 2, i]) - r_field
+                    for i in range(n):
                         E[i] = field_sd_nearest(F, W[0, i], W[1, i], W[2, i]) - r_field
                     if refine:
                         for i in range(n):
                             if E[i] < near:
                                 E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
-                else:
+                elif not use_field:
                     for i in range(n):
                         E[i] = math.inf
-                for i in range(n):
-                    W[R_COST, i] += obstacle_cost(C, S, F, Q, j, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
-                                                  W[0, i], W[1, i], W[2, i], W[R_CLR, i], E[i])
-                    W[R_CLR, i] = E[i]
+                if (static or na > 0) and not (boxed and (use_field or obstacle_count(S) == 0)):
+                    obstacle_lanes(C, S, F, Qa, na, static, W, E, n)  # the exact primitives, non-finite lanes
+                elif static or na > 0:
+                    # `cost.obstacle_terms` on the field and the moving chords, term by term over the
+                    # lanes (the same expressions): loops that vectorise, and the point tests of
+                    # `cost.field_step_clearance` only for the lanes whose end balls leave a gap
+                    for i in range(n):
+                        G[i] = math.inf
+                        H[i] = False
+                    if static:
+                        nu = 0
+                        for i in range(n):
+                            dx, dy, dz = W[0, i] - W[R_PREV, i], W[1, i] - W[R_PREV + 1, i], W[2, i] - W[R_PREV + 2, i]
+                            L = math.sqrt(dx * dx + dy * dy + dz * dz)
+                            G[i] = E[i]
+                            U[nu] = i
+                            nu += 0 if W[R_CLR, i] + E[i] - 2.0 * err >= L else 1
+                        for q in range(nu):
+                            i = U[q]
+                            cm = field_segment_sampled(F, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
+                                                       W[0, i], W[1, i], W[2, i], spacing)
+                            G[i] = cm if cm < G[i] else G[i]
+                        for i in range(n):
+                            H[i] = not (G[i] > 0.0)
+                    if na > 0:
+                        moving_lanes(Qa, na, r_body, refine, W, G, H, M, n)
+                    for i in range(n):
+                        W[R_COST, i] += obstacle_sum(C, H[i], G[i])
+                if not cut:
+                    for i in range(n):
+                        W[R_CLR, i] = E[i]
+                cut_prev = cut
         if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
             A = np.zeros(LANES)  # one component's sums, contiguous over lanes (vectorised)
             for g in range(G1):

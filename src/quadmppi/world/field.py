@@ -276,6 +276,38 @@ def field_sd_nearest(F, x, y, z):
 
 
 @_jit
+def field_box_bound(F, x0, y0, z0, x1, y1, z1, max_blocks):
+    """A lower bound of every nearest-sample read (`field_sd_nearest`) and every interpolant
+    (`field_sd_clamped`) at points of the box [x0, x1] × [y0, y1] × [z0, z1]: the least value
+    of F[2] over the coarse blocks holding the samples those reads can touch (indices
+    ⌊u0⌋ … ⌊u1⌋ + 1 per axis, u the clamped sample coordinates, which are monotone in p).
+    −inf when that takes more than `max_blocks` reads, or for a box that is not finite.
+    The CPU kernel's broad phase: one bound proves a whole block of rollout steps clear."""
+    if not (math.isfinite(x0) and math.isfinite(y0) and math.isfinite(z0) and math.isfinite(x1)
+            and math.isfinite(y1) and math.isfinite(z1)):
+        return -math.inf
+    v, cv = F[1], F[2]
+    nx, ny, nz = v.shape
+    u0, w0, t0 = _clamped_coords(F, x0, y0, z0, 0.0)
+    u1, w1, t1 = _clamped_coords(F, x1, y1, z1, 0.0)
+    I0 = int(u0) // COARSE
+    J0 = int(w0) // COARSE
+    K0 = int(t0) // COARSE
+    I1 = min(min(int(u1) + 1, nx - 1) // COARSE, cv.shape[0] - 1)
+    J1 = min(min(int(w1) + 1, ny - 1) // COARSE, cv.shape[1] - 1)
+    K1 = min(min(int(t1) + 1, nz - 1) // COARSE, cv.shape[2] - 1)
+    if (I1 - I0 + 1) * (J1 - J0 + 1) * (K1 - K0 + 1) > max_blocks:
+        return -math.inf
+    m = math.inf
+    for I in range(I0, I1 + 1):
+        for J in range(J0, J1 + 1):
+            for K in range(K0, K1 + 1):
+                c = cv[np.uint64(I), np.uint64(J), np.uint64(K)]
+                m = c if c < m else m
+    return m
+
+
+@_jit
 def sample_spacing(F, clear):
     """The longest spacing s at which point tests prove a straight motion keeps a ball of
     radius `clear` ≤ r clear of the obstacles: s = 2·√((r − err)² − clear²), r =

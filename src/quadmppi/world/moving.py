@@ -436,6 +436,28 @@ def chord_hit(Q, j, r, x0, y0, z0, x1, y1, z1):
 
 
 @_jit
+def chord_apart(Q, j, i, d, lx, ly, lz, hx, hy, hz):
+    """Whether obstacle i's chord of step j (centres c(t_j), c(t_j+1) of Q) lies, along some
+    axis, more than e + g + d from the box [l, h] (e: its extent on that axis, radius or
+    half-height; g: its growth). Then, for every motion inside the box and d ≥ r, `chord_hit`
+    finds no hit with the vehicle radius r, and `chord_clearance` at any point of the box is
+    more than d − r (both are bounded below by one axis's separation). The CPU kernel's
+    broad phase: it skips an obstacle for a whole block of rollouts at once."""
+    g = Q[j, i, Q_GROW]
+    ez = Q[j, i, Q_RADIUS] if Q[j, i, Q_KIND] == KIND_SPHERE else Q[j, i, Q_HALF]
+    exy = Q[j, i, Q_RADIUS] + g + d
+    ez = ez + g + d
+    a, b = Q[j, i, Q_C0], Q[j, i, Q_C1]
+    if (a if a < b else b) - hx > exy or lx - (a if a > b else b) > exy:
+        return True
+    a, b = Q[j, i, Q_C0 + 1], Q[j, i, Q_C1 + 1]
+    if (a if a < b else b) - hy > exy or ly - (a if a > b else b) > exy:
+        return True
+    a, b = Q[j, i, Q_C0 + 2], Q[j, i, Q_C1 + 2]
+    return (a if a < b else b) - hz > ez or lz - (a if a > b else b) > ez
+
+
+@_jit
 def chord_clearance(Q, j, r, x, y, z):
     """The clearance of p from the moving obstacles at the end of rollout step j (exact there):
     min over i of sd(p, obstacle i at its end centre) − r; +inf without moving obstacles."""
