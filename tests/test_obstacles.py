@@ -178,3 +178,68 @@ def test_fly_with_a_scene_uses_the_obstacle_configuration():
     assert cfg == obstacle_config() and cfg.horizon == pytest.approx(1.5)
     assert make_controller("mppi").config == qm.MPPIConfig()
     assert make_controller("mppi", scene=scene, config="paper").config == qm.MPPIConfig.paper()
+
+
+def test_kernel_broad_phase_gives_the_lane_by_lane_costs():
+    """The CPU kernel's obstacle terms — the broad phase that leaves out a block of rollouts'
+    step where the field's coarse bound or `chord_apart` proves it adds nothing, and the
+    term-by-term loops after it — give the costs of its reference path (C[C_BROAD] = 0:
+    `cost.obstacle_cost` lane by lane, what the CUDA kernel's body computes) on
+    scenes with static obstacles, moving ones and both, in both precisions, with block-steps
+    left out and kept, and rollouts colliding and not."""
+    from quadmppi.world import moving
+    from quadmppi.model.dynamics import P_ETA
+    from quadmppi.mppi import MPPIConfig
+    from quadmppi.mppi.cost import C_BROAD
+    from quadmppi.mppi.inspect import rollout_paths
+    from quadmppi.mppi.kernels import CUT_BLOCKS, CUT_SLACK, LANES
+    from quadmppi.mppi.noise import NORMALS32
+    from quadmppi.world.collision import META_RADIUS, obstacle_count
+    from quadmppi.world.field import FM_ERR, FM_RADIUS, field_box_bound
+
+    for name, t_plan, dy in (("pillar", 2.35, 1.15), ("crossing", 2.4, 0.0), ("swinging", 0.8, 0.0)):
+        scene = qm.scenes.get(name)
+        traj = qm.trajectories.get(scene.trajectory)
+        K, N = 1024, 15
+        cfg = MPPIConfig(K=K, N=N, dt=0.1, sigma=(4.0, 1.5, 1.5, 0.8), guides=(), global_guide=False,
+                         precision="float64")
+        ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
+        ref = traj.sample(t_plan + np.arange(N + 1) * cfg.dt, mass=ctrl.vehicle.mass)
+        x0 = ref.state[0].copy()
+        x0[1] += dy
+        nominal = np.clip(np.column_stack([ref.thrust / ctrl._P[P_ETA], ref.body_rates])[:N], ctrl._lo, ctrl._hi)
+        if ctrl._Q.shape[1]:
+            moving.moving_chords(ctrl._M, t_plan, cfg.dt, N, ctrl._Q)
+        lane = ctrl._C.copy()
+        lane[C_BROAD] = 0.0
+        for dtype, Z in ((np.float64, NORMALS), (np.float32, NORMALS32)):
+            cv = lambda a: np.ascontiguousarray(a, dtype=dtype)  # noqa: E731
+            out = [(np.zeros((K, N, 4), dtype), np.zeros(K), np.zeros((K, 1))) for _ in range(2)]
+            for C, o in ((ctrl._C, out[0]), (lane, out[1])):
+                rollout_costs(cv(ctrl._P), cv(C), ctrl._S, ctrl._F, ctrl._Q, Z, cv(x0), cv(nominal[None]), ctrl._bounds,
+                              cv(nominal), cv(ctrl._hover), cv(ref.state), cv(ctrl._std), cv(ctrl._lo), cv(ctrl._hi),
+                              dtype(cfg.dt), iteration_key(1, 2), *o)
+            # the reference path is compiled apart (`kernels.obstacle_lanes`): LLVM may fuse its
+            # multiply-adds otherwise, so equal to rounding (measured 1.7e-16), verdicts exactly
+            np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12, atol=0, err_msg=f"{name} {dtype}")
+            hit = out[0][1] >= cfg.c_obs
+            assert np.array_equal(hit, out[1][1] >= cfg.c_obs), (name, dtype)
+            assert hit.any() and not hit.all(), (name, dtype)
+        # both kinds of block-steps occur: boxes of LANES rollouts' motions proved clear and not
+        paths = np.empty((K, N + 1, 3))
+        rollout_paths(ctrl._P, x0, nominal, out[0][0].astype(np.float64), np.arange(K), cfg.dt, paths)
+        F, fm = ctrl._F, ctrl._F[0]
+        cut = kept = 0
+        for b in range(0, K, LANES):
+            for j in range(N):
+                seg = paths[b:b + LANES, j:j + 2].reshape(-1, 3)
+                lo, hi = seg.min(0), seg.max(0)
+                d = ctrl._S[0][META_RADIUS] + cfg.clearance_margin + CUT_SLACK
+                moving_far = all(moving.chord_apart(ctrl._Q, j, q, d, *lo, *hi) for q in range(ctrl._Q.shape[1]))
+                static_far = field_box_bound(F, *lo, *hi, CUT_BLOCKS) - fm[FM_RADIUS] > (
+                    cfg.clearance_margin + 2 * fm[FM_ERR] + CUT_SLACK)
+                far = moving_far and (static_far or obstacle_count(ctrl._S) == 0)
+                cut += far
+                kept += not far
+        assert cut > 0 and kept > 0, (name, cut, kept)
+        ctrl.close()
