@@ -5,6 +5,7 @@ import json
 import math
 import os
 import re
+import secrets
 import signal
 import socket
 import subprocess
@@ -332,10 +333,16 @@ def ray_head(tmp_path_factory):
     ray_bin = Path(sys.executable).with_name("ray")
     port = _free_port()
     temp = Path(f"/tmp/qmray{os.getpid()}")  # Ray's socket paths must stay short
+    # Ray >= 2.61 authenticates every cluster with a token (RAY_AUTH_MODE=token by default) and
+    # refuses to start a head without one: the head and this process (the client) share one.
+    token = os.environ.get("RAY_AUTH_TOKEN") or secrets.token_hex(16)
+    mp = pytest.MonkeyPatch()
+    mp.setenv("RAY_AUTH_TOKEN", token)
     proc = subprocess.Popen([str(ray_bin), "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
                              "--include-dashboard=false", f"--temp-dir={temp}", "--disable-usage-stats"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     yield f"127.0.0.1:{port}"
+    mp.undo()
     proc.send_signal(signal.SIGTERM)  # --block: stopping it stops the head's processes
     try:
         proc.wait(timeout=60)
