@@ -115,20 +115,18 @@ def test_config_rejects_bad_values_naming_the_field(change, field):
         MPPIConfig().replace(**change)
 
 
-def test_fast_math_kernel_matches_the_exact_kernel():
-    """The rollout kernel is compiled with FMA contraction and reassociation (not "no NaN");
-    against the same function compiled with exact IEEE arithmetic the costs agree to 1e-12."""
-    import numba
-
+def test_non_finite_rollouts_get_no_weight_and_all_of_them_still_give_finite_weights():
+    """A rollout whose state overflows costs COST_CAP, so it gets no weight, and with every
+    rollout non-finite the weights and the update stay finite. (The fast-math kernel against
+    exact IEEE arithmetic is tests/test_cuda_sim.py's: the CUDA simulator runs the same rollout
+    body interpreted, and the costs agree to 1e-12 in free space and among obstacles.)"""
     import quadmppi as qm
     from quadmppi.mppi.cost import pack_cost
     from quadmppi.mppi.kernels import rollout_costs
-    from quadmppi.mppi.noise import NORMALS
     from quadmppi.world.collision import empty_packed
-    from quadmppi.world.field import DistanceField, empty_field
+    from quadmppi.world.field import empty_field
     from quadmppi.world.moving import empty_chords
 
-    exact = numba.njit(rollout_costs.py_func)
     veh, cfg = qm.VehicleParams.paper_sim(), MPPIConfig().replace(K=128)
     traj = qm.trajectories.get("line")
     ref = traj.sample(0.3 + np.arange(cfg.N + 1) * cfg.dt)
@@ -136,22 +134,6 @@ def test_fast_math_kernel_matches_the_exact_kernel():
     nominal = np.column_stack([ref.thrust, ref.body_rates])[: cfg.N]
     lo = np.array([veh.thrust_min, -10, -10, -2.0])
     hi = np.array([veh.thrust_max, 10, 10, 2.0])
-    # two components (a guide block around a shifted sequence), a post at the path's side that
-    # some rollouts hit and the rest pass within the graded cost's margin: every term
-    wall = qm.Scene(boxes=(qm.world.Box(centre=(6.0, 0.35, 3.0), half_extents=(0.05, 0.2, 5.0)),))
-    S, F, Q = wall.packed(), DistanceField.from_scene(wall).packed, empty_chords()
-    means = np.stack([nominal, nominal + np.array([0.5, 0.1, -0.1, 0.0])])
-    bounds = np.array([0, 96, cfg.K])
-    out = []
-    for f in (rollout_costs, exact):
-        noise, costs, maha = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K), np.zeros((cfg.K, 2))
-        f(veh.as_array(), pack_cost(cfg), S, F, Q, NORMALS, x0, means, bounds, nominal, nominal[0], ref.state,
-          np.sqrt(cfg.sigma), lo, hi, cfg.dt, iteration_key(1, 2), noise, costs, maha)
-        out.append((noise, costs, maha))
-    assert (out[0][1] >= cfg.c_obs).any() and (out[0][1] < cfg.c_obs).any()
-    np.testing.assert_allclose(out[0][2], out[1][2], rtol=1e-12)
-    np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12)
-    np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12, atol=1e-14)
     # Non-finite rollouts get no weight, and all of them non-finite still give finite weights.
     noise, costs = np.zeros((cfg.K, cfg.N, 4)), np.zeros(cfg.K)
     bad = x0.copy()

@@ -95,3 +95,40 @@ def test_the_package_hash_covers_the_inlined_modules_and_not_the_cli():
     names = {p.relative_to(_numba_cache.PACKAGE).as_posix() for p in _numba_cache.kernel_sources()}
     assert {"mppi/kernels.py", "mppi/cost.py", "model/dynamics.py", "world/field.py", "vehicle.py"} <= names
     assert "cli.py" not in names and "experiments/table3.py" not in names
+
+
+def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
+    """Three processes start together on a cold cache and `compile_once` the same kernel: one
+    compiles it (a cache miss), the others wait for the lock and load its machine code (hits).
+    Without the lock each would compile it (three misses)."""
+    mod = _tree(tmp_path / "lockpkg", {
+        "__init__.py": "",
+        "k.py": "from numba import njit\n\n@njit(cache=True)\ndef k(a):\n"
+                "    s = 0.0\n    for i in range(a.shape[0]):\n        s += a[i] ** 1.5\n    return s\n",
+    })
+    script = textwrap.dedent(f"""
+        import sys, time
+        sys.path.insert(0, {str(tmp_path)!r})
+        import numpy as np
+        from quadmppi._numba_cache import compile_once
+        from lockpkg.k import k
+        time.sleep(max(0.0, {{start}} - time.time()))
+        a = np.arange(4.0)
+        compile_once(k, a)
+        compile_once(k, a)  # this process has it now: nothing more
+        print(k.stats.cache_hits.get((k.typeof_pyval(a),), 0), k.stats.cache_misses.get((k.typeof_pyval(a),), 0),
+              k(a))
+    """)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    import time
+
+    start = time.time() + 4.0  # after the imports of all three
+    procs = [subprocess.Popen([sys.executable, "-c", script.replace("{start}", repr(start))], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True, env=env) for _ in range(3)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), [o[1] for o in outs]
+    rows = [o[0].split() for o in outs]
+    hits = sorted(int(r[0]) for r in rows)
+    misses = sorted(int(r[1]) for r in rows)
+    assert misses == [0, 0, 1] and hits == [0, 1, 1], rows
+    assert {float(r[2]) for r in rows} == {sum(i ** 1.5 for i in range(4))}

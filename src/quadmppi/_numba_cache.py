@@ -14,6 +14,11 @@ checkout), else `~/.cache/quadmppi/numba-<hash>` (an installed package). Older `
 siblings are removed. A user's own `NUMBA_CACHE_DIR` is respected and left as it is.
 This must run before any `@njit(cache=True)` function is defined: `quadmppi/__init__.py`
 calls `configure()` first.
+
+Processes that share the cache compile a kernel once between them: `compile_once` takes an
+exclusive lock on a file beside the cache before compiling, and a process that waited for it
+finds the machine code on disk and loads it (the rollout kernel takes 1.5–2 min to compile, and
+the sweep's worker processes or the test run's two workers would otherwise all compile it).
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ import hashlib
 import os
 import re
 import shutil
+from contextlib import contextmanager
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
@@ -128,3 +134,39 @@ def prefer_wide_vectors() -> bool:
     config.CPU_FEATURES = features + ",-prefer-256-bit"
     return True
 
+
+
+@contextmanager
+def compile_lock(name: str):
+    """An exclusive lock `name`.lock in Numba's cache directory, shared by every process that uses
+    it (flock: released when the holder exits, however it exits). Where no lock can be taken (no
+    cache directory, no fcntl, a read-only place) it holds nothing: compiling twice is only slower."""
+    from numba.core import config
+
+    try:
+        import fcntl
+
+        path = Path(config.CACHE_DIR) / f"{name}.lock"
+        f = open(path, "a")
+    except (ImportError, OSError, TypeError):
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX)
+        except OSError:
+            pass
+        yield
+    finally:
+        f.close()  # releases the lock
+
+
+def compile_once(dispatcher, *args) -> None:
+    """Compile `dispatcher` for the types of `args` (as a call would type them) unless this
+    process has that specialisation, holding `compile_lock`: of the processes sharing the cache,
+    one compiles, the others load what it saved."""
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    if sig in dispatcher.overloads:
+        return
+    with compile_lock(f"{dispatcher.py_func.__module__}.{dispatcher.py_func.__qualname__}"):
+        dispatcher.compile(sig)

@@ -10,6 +10,7 @@ import time
 import numpy as np
 from numba import njit
 
+from .._numba_cache import compile_once
 from ..command import (DEADLINE, FALLBACK, INVALID_REFERENCE, INVALID_STATE, OK, Command, check_time,
                        sample_reference, screen_state, worse)
 from ..model.dynamics import P_ETA, feasible_input
@@ -239,11 +240,14 @@ class MPPIController:
                                 means=means, Q=self._Q, maha=self._maha)
         else:
             kn = self._kernel
-            rollout_costs(
-                kn.cast(kn.P, self._P), kn.C, self._S, self._F, self._Q, kn.Z, kn.cast(kn.x0, x), kn.cast(kn.means, means),
-                self._bounds, kn.cast(kn.base, self._base), kn.cast(kn.u_prev, self.state.u_prev),
-                kn.cast(kn.ref, ref.state), kn.std, kn.lo, kn.hi, kn.dt, key, self._noise, self._costs, self._maha,
-            )
+            args = (kn.cast(kn.P, self._P), kn.C, self._S, self._F, self._Q, kn.Z, kn.cast(kn.x0, x),
+                    kn.cast(kn.means, means), self._bounds, kn.cast(kn.base, self._base),
+                    kn.cast(kn.u_prev, self.state.u_prev), kn.cast(kn.ref, ref.state), kn.std, kn.lo, kn.hi, kn.dt,
+                    key, self._noise, self._costs, self._maha)
+            if not kn.compiled:  # the first call: compiled (or loaded) once among the processes
+                compile_once(rollout_costs, *args)
+                kn.compiled = True
+            rollout_costs(*args)
         if self._policies.shape[0] and c.guide_correction:
             mixture_shift(self._maha, self._alpha, self._shift)
         if c.adaptive_lambda:
@@ -556,6 +560,7 @@ class _KernelInputs:
             (None,) * 6 if same else
             tuple(np.zeros(shape, self.dtype) for shape in (P.shape, 13, 4, means.shape, base.shape, (N + 1, 13))))
         self.noise = np.zeros((K, N, 4), self.dtype)
+        self.compiled = False  # the kernel's specialisation for these inputs is loaded in this process
 
     @staticmethod
     def cast(out, a):

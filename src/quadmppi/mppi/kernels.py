@@ -12,14 +12,15 @@ from ..model.dynamics import ONE, P_SIZE, ZERO, feasible_input, rk4_step
 from ..world.collision import META_RADIUS, obstacle_count
 from ..world.field import (FM_ERR, FM_RADIUS, field_box_bound, field_sd_clamped, field_sd_nearest,
                            field_segment_sampled, sample_spacing)
-from ..world.moving import KIND_SPHERE, Q_C0, Q_C1, Q_GROW, Q_HALF, Q_KIND, Q_RADIUS, QCOLS, chord_apart, pair_hit
+from ..world.moving import Q_C0, Q_C1, Q_GROW, Q_HALF, Q_KIND, Q_RADIUS, QCOLS, chord_apart, pair_hit, shape_sd
 from .cost import (C_BROAD, C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, C_SPACING, end_clearance, has_obstacles, input_cost,
                    obstacle_cost, obstacle_sum, obstacle_terms, tracking_cost)
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
 # rollouts, but not assume "no NaN / no inf": the finiteness guard on the cost must stay.
-# tests/test_mppi_parts.py bounds the effect against the exact (IEEE) kernel.
+# tests/test_cuda_sim.py bounds the effect against exact IEEE arithmetic (the CUDA simulator runs
+# the same rollout body interpreted).
 FAST = {"contract", "reassoc", "nsz", "arcp", "afn"}
 COST_CAP = 1e300  # the cost of a rollout whose cost is not finite
 
@@ -124,16 +125,7 @@ def moving_lanes(Qa, na, r_body, graded, W, G, H, M, n):
                                     W[R_PREV + 2, i] - a2, W[0, i] - b0, W[1, i] - b1, W[2, i] - b2)
         if graded:
             for i in range(n):
-                dx, dy, dz = W[0, i] - b0, W[1, i] - b1, W[2, i] - b2
-                if kind == KIND_SPHERE:
-                    d = math.sqrt(dx * dx + dy * dy + dz * dz) - rad
-                else:
-                    ha = math.sqrt(dx * dx + dy * dy) - rad
-                    hb = abs(dz) - half
-                    oa = ha if ha > 0.0 else 0.0
-                    ob = hb if hb > 0.0 else 0.0
-                    mm = ha if ha > hb else hb
-                    d = math.sqrt(oa * oa + ob * ob) + (mm if mm < 0.0 else 0.0)
+                d = shape_sd(kind, rad, half, W[0, i] - b0, W[1, i] - b1, W[2, i] - b2)
                 M[i] = d if d < M[i] else M[i]
     if graded:
         for i in range(n):

@@ -77,7 +77,7 @@ def sd_sphere(sph, i, x, y, z):
 
 
 @_jit
-def _sd_rect2(a, b):
+def sd_rect2(a, b):
     """Signed distance of a 2-D 'slab intersection' from its per-axis excesses a, b."""
     oa = a if a > 0.0 else 0.0
     ob = b if b > 0.0 else 0.0
@@ -94,7 +94,7 @@ def sd_cylinder(cyl, i, x, y, z):
     a = math.sqrt(dx * dx + dy * dy) - cyl[i, 2]
     zc = 0.5 * (cyl[i, 3] + cyl[i, 4])
     b = abs(z - zc) - 0.5 * (cyl[i, 4] - cyl[i, 3])
-    return _sd_rect2(a, b)
+    return sd_rect2(a, b)
 
 
 @_jit

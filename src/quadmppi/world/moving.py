@@ -66,6 +66,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .collision import sd_rect2
+
 # columns of M
 M_KIND, M_RADIUS, M_HALF, M_CENTRE, M_TYPE, M_ACCEL, M_SPAN, M_PARAM = 0, 1, 2, 3, 6, 7, 8, 9
 MOVING_COLS = 20
@@ -198,19 +200,20 @@ def moving_centre(Mp, i, t):
 
 
 @_jit
+def shape_sd(kind, radius, half, dx, dy, dz):
+    """Signed distance of the point at offset (dx, dy, dz) from an obstacle's centre: a sphere
+    (kind KIND_SPHERE) of `radius`, else a vertical cylinder of `radius` and half-height `half`
+    (`collision.sd_rect2` of its radial and axial excesses). The one copy of these expressions
+    for the simulator's truth, the chord clearance and the CPU kernel's term-by-term loop."""
+    if kind == KIND_SPHERE:
+        return math.sqrt(dx * dx + dy * dy + dz * dz) - radius
+    return sd_rect2(math.sqrt(dx * dx + dy * dy) - radius, abs(dz) - half)
+
+
+@_jit
 def _sd(M, i, cx, cy, cz, x, y, z):
     """Signed distance of p to obstacle row i placed at centre c."""
-    dx = x - cx
-    dy = y - cy
-    dz = z - cz
-    if M[i, M_KIND] == KIND_SPHERE:
-        return math.sqrt(dx * dx + dy * dy + dz * dz) - M[i, M_RADIUS]
-    a = math.sqrt(dx * dx + dy * dy) - M[i, M_RADIUS]
-    b = abs(dz) - M[i, M_HALF]
-    oa = a if a > 0.0 else 0.0
-    ob = b if b > 0.0 else 0.0
-    m = a if a > b else b
-    return math.sqrt(oa * oa + ob * ob) + (m if m < 0.0 else 0.0)
+    return shape_sd(M[i, M_KIND], M[i, M_RADIUS], M[i, M_HALF], x - cx, y - cy, z - cz)
 
 
 @_jit
@@ -463,18 +466,8 @@ def chord_clearance(Q, j, r, x, y, z):
     min over i of sd(p, obstacle i at its end centre) − r; +inf without moving obstacles."""
     best = math.inf
     for i in range(Q.shape[1]):
-        dx = x - Q[j, i, Q_C1]
-        dy = y - Q[j, i, Q_C1 + 1]
-        dz = z - Q[j, i, Q_C1 + 2]
-        if Q[j, i, Q_KIND] == KIND_SPHERE:
-            d = math.sqrt(dx * dx + dy * dy + dz * dz) - Q[j, i, Q_RADIUS]
-        else:
-            a = math.sqrt(dx * dx + dy * dy) - Q[j, i, Q_RADIUS]
-            b = abs(dz) - Q[j, i, Q_HALF]
-            oa = a if a > 0.0 else 0.0
-            ob = b if b > 0.0 else 0.0
-            m = a if a > b else b
-            d = math.sqrt(oa * oa + ob * ob) + (m if m < 0.0 else 0.0)
+        d = shape_sd(Q[j, i, Q_KIND], Q[j, i, Q_RADIUS], Q[j, i, Q_HALF], x - Q[j, i, Q_C1], y - Q[j, i, Q_C1 + 1],
+                     z - Q[j, i, Q_C1 + 2])
         best = d if d < best else best
     return best - r
 
