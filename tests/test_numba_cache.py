@@ -100,7 +100,8 @@ def test_the_package_hash_covers_the_inlined_modules_and_not_the_cli():
 def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
     """Three processes start together on a cold cache and `compile_once` the same kernel: one
     compiles it (a cache miss), the others wait for the lock and load its machine code (hits).
-    Without the lock each would compile it (three misses)."""
+    Without the lock each would compile it (three misses). Another specialisation of the same
+    kernel takes another lock."""
     mod = _tree(tmp_path / "lockpkg", {
         "__init__.py": "",
         "k.py": "from numba import njit\n\n@njit(cache=True)\ndef k(a):\n"
@@ -118,6 +119,7 @@ def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
         compile_once(k, a)  # this process has it now: nothing more
         print(k.stats.cache_hits.get((k.typeof_pyval(a),), 0), k.stats.cache_misses.get((k.typeof_pyval(a),), 0),
               k(a))
+        compile_once(k, np.arange(4))  # another specialisation: a lock of its own
     """)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     import time
@@ -132,3 +134,5 @@ def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
     misses = sorted(int(r[1]) for r in rows)
     assert misses == [0, 0, 1] and hits == [0, 1, 1], rows
     assert {float(r[2]) for r in rows} == {sum(i ** 1.5 for i in range(4))}
+    # one lock per specialisation, so that the float32 and float64 kernels compile side by side
+    assert len(list((tmp_path / "cache").glob("lockpkg.k.k-*.lock"))) == 2

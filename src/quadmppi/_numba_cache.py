@@ -163,10 +163,13 @@ def compile_lock(name: str):
 
 def compile_once(dispatcher, *args) -> None:
     """Compile `dispatcher` for the types of `args` (as a call would type them) unless this
-    process has that specialisation, holding `compile_lock`: of the processes sharing the cache,
-    one compiles, the others load what it saved."""
+    process has that specialisation, holding the `compile_lock` of that specialisation: of the
+    processes sharing the cache, one compiles it, the others load what it saved (while another
+    specialisation, say the other precision, compiles beside it)."""
     sig = tuple(dispatcher.typeof_pyval(a) for a in args)
     if sig in dispatcher.overloads:
         return
-    with compile_lock(f"{dispatcher.py_func.__module__}.{dispatcher.py_func.__qualname__}"):
+    name = f"{dispatcher.py_func.__module__}.{dispatcher.py_func.__qualname__}"
+    key = hashlib.sha256(str(sig).encode()).hexdigest()[:12]  # one lock per specialisation
+    with compile_lock(f"{name}-{key}"):
         dispatcher.compile(sig)
