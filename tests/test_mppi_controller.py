@@ -116,3 +116,32 @@ def test_seeded_run_repeats_exactly_with_1_and_2_threads():
     np.testing.assert_array_equal(a.command, b.command)
     c = _run(2, 8)  # and the seed matters
     assert not np.array_equal(a.command, c.command)
+
+
+def test_the_first_control_step_compiles_and_loads_nothing(tmp_path):
+    """The constructor's warm-up runs every kernel a step needs, in the types a flight gives them,
+    so the first control period is as fast as the rest: along a waypoint CSV (whose samples are
+    column slices) the first `step` neither compiles nor loads a Numba specialisation. A first
+    use there cost 0.5 s (a compile) or 20–35 ms (a load from the disk cache)."""
+    import sys
+
+    csv = tmp_path / "wp.csv"
+    csv.write_text("t,x,y,z\n0,-3,0,3\n2,3,0,3\n4,3,3,3\n6,-3,3,3\n")
+    traj = qm.reference.WaypointTrajectory.from_csv(csv).repeated(1)  # as `quadmppi fly wp.csv`
+    # with a scene and its global guide, planned before the flight as `sim.fly` does
+    ctrl = qm.MPPIController(qm.VehicleParams.paper_sim(), qm.MPPIConfig(K=256), scene=qm.scenes.get("pillar"))
+    s = traj.sample(np.array([0.0]), mass=ctrl.vehicle.mass).state[0]
+    ctrl.reset(s, 0.0)
+    ctrl.prepare(traj, 0.0)
+
+    def specialisations():
+        return {(m, n, sig) for m, mod in list(sys.modules.items()) if m.startswith("quadmppi")
+                for n, f in vars(mod).items() if isinstance(f, numba.core.registry.CPUDispatcher)
+                for sig in f.overloads}
+
+    before = specialisations()
+    for k in range(3):
+        cmd = ctrl.step(0.01 * k, s, traj)
+    ctrl.close()
+    compiled = sorted(f"{m}.{n}{sig}" for m, n, sig in specialisations() - before)
+    assert compiled == [] and cmd.status == "ok", compiled

@@ -166,6 +166,8 @@ def compile_once(dispatcher, *args) -> None:
     process has that specialisation, holding the `compile_lock` of that specialisation: of the
     processes sharing the cache, one compiles it, the others load what it saved (while another
     specialisation, say the other precision, compiles beside it)."""
+    if not hasattr(dispatcher, "typeof_pyval"):  # a plain function (a test's or a profiler's wrapper)
+        return
     sig = tuple(dispatcher.typeof_pyval(a) for a in args)
     if sig in dispatcher.overloads:
         return

@@ -14,6 +14,7 @@ from .._numba_cache import compile_once
 from ..command import (DEADLINE, FALLBACK, INVALID_REFERENCE, INVALID_STATE, OK, Command, check_time,
                        sample_reference, screen_state, worse)
 from ..model.dynamics import P_ETA, feasible_input
+from ..reference.flatness import flat_to_state
 from ..vehicle import VehicleParams
 from .config import MPPIConfig
 from .cost import C_SPACING, pack_cost
@@ -498,6 +499,8 @@ class MPPIController:
         self.reset(x, 0.0)
         for k in range(2):  # the second step runs the observer's update too
             self.step(k * self.config.control_period, x, _Hover(self.vehicle.hover_thrust))
+        z = np.zeros((1, 3))  # the hover skips the flatness map that every other reference's samples run
+        flat_to_state(z, z, z, z, np.zeros(1), np.zeros(1))
         self.reset(x, 0.0)
         self.last_inputs = None
 

@@ -122,10 +122,11 @@ def flat_to_state(
     Raises ValueError at a singular sample: zero thrust (a = −g e_z, attitude
     undefined) or thrust axis parallel to the heading x_c (yaw undefined).
     """
-    a = np.asarray(a, dtype=np.float64).reshape(-1, 3)
-    j = np.asarray(j, dtype=np.float64).reshape(-1, 3)
-    yaw = np.asarray(yaw, dtype=np.float64).reshape(-1)
-    yaw_rate = np.asarray(yaw_rate, dtype=np.float64).reshape(-1)
+    # contiguous copies of slices: one compiled specialisation of the kernel for every caller
+    a = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 3)
+    j = np.ascontiguousarray(j, dtype=np.float64).reshape(-1, 3)
+    yaw = np.ascontiguousarray(yaw, dtype=np.float64).reshape(-1)
+    yaw_rate = np.ascontiguousarray(yaw_rate, dtype=np.float64).reshape(-1)
     n = a.shape[0]
     if j.shape[0] != n or yaw.shape[0] != n or yaw_rate.shape[0] != n:
         raise ValueError(
