@@ -148,188 +148,6 @@ def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
     return s
 
 
-# Not inlined into the parallel loop below: Numba runs its parfor passes (copy propagation
-# over every block of the IR) on the small parallel function only, which halves the compile
-# (docs/decisions.md, "Test run"); one call per block of LANES rollouts costs nothing.
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy")
-def rollout_block(blk, first, P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise,
-                  costs, maha):
-    """Block blk of `rollout_costs` (first: the index of each component's first block)."""
-    # Blocks of LANES rollouts of one component, one block per thread task. Within a block the
-    # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
-    # loop over lanes — the same scalar model and cost functions as `rollout_one` — has no loads
-    # that may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
-    N = means.shape[1]
-    G1 = means.shape[0]
-    Pt = to_fixed_tuple(P, P_SIZE)
-    Ct = to_fixed_tuple(C, C_SIZE)
-    s0, s1, s2, s3 = std[0], std[1], std[2], std[3]
-    l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
-    h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
-    obstacles = has_obstacles(S, Q)
-    # `cost.end_clearance`'s test, made once here rather than in every lane's call
-    use_field = C[C_EXACT] == 0.0 and obstacle_count(S) > 0
-    r_field = F[0][FM_RADIUS]
-    refine = C[C_CLEAR] > 0.0 and C[C_MARGIN] > 0.0
-    near = C[C_MARGIN] + 2.0 * F[0][FM_ERR]
-    # the broad phase: a block's step is left out of the static field's terms when the field's
-    # bound over the box of its motions exceeds `cut_static` (no hit, no graded term, no
-    # refinement), and a moving obstacle when `chord_apart` holds at `cut_moving`
-    cut_static = (near if refine else 0.0) + CUT_SLACK
-    cut_moving = S[0][META_RADIUS] + (C[C_MARGIN] if refine else 0.0) + CUT_SLACK
-    nm = Q.shape[1]
-    broad = C[C_BROAD] != 0.0  # 0: every lane's step against everything (the reference path)
-    r_body = S[0][META_RADIUS]
-    err = F[0][FM_ERR]
-    spacing = C[C_SPACING] if C[C_SPACING] > 0.0 else sample_spacing(F, -1.0)  # as `cost.obstacle_terms`
-    c = 0
-    while blk >= first[c + 1]:
-        c += 1
-    k0 = bounds[c] + (blk - first[c]) * LANES
-    n = min(LANES, bounds[c + 1] - k0)
-    W = np.empty((ROWS, LANES), x0.dtype)  # the kernel's precision: x0's (float64 or float32)
-    D = np.empty((N, 4, LANES), x0.dtype)
-    E = np.empty(LANES, x0.dtype)
-    for i in range(LANES):
-        for r in range(13):
-            W[r, i] = x0[r]
-        W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
-        W[R_COST, i] = 0.0
-    c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])
-    for i in range(LANES):
-        W[R_CLR, i] = c0
-    Qa = np.empty((1, nm, QCOLS))  # the moving obstacles near this block at step j (chords)
-    cut_prev = False  # the last step's field reads were left out: W[R_CLR] is stale
-    G = np.empty(LANES)  # per lane: the least clearance of the step, its verdict, the moving
-    H = np.empty(LANES, np.bool_)  # obstacles' least distance, and the lanes whose end balls
-    M = np.empty(LANES)  # leave a gap (the fast path of `cost.obstacle_terms` below)
-    U = np.empty(LANES, np.int64)
-    # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
-    # from vectorising whatever loop they are in.
-    for i in range(n):
-        k = k0 + i
-        for j in range(N):
-            n0, n1, n2, n3 = normals4(Z, key, k, j, N)
-            D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
-    for j in range(N):
-        m0, m1, m2, m3 = means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3]
-        o0, o1, o2, o3 = means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3]
-        bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
-        rj = to_fixed_tuple(ref[j + 1], 13)
-        for i in range(n):
-            z = ZERO if k0 + i == bounds[c] else ONE  # the component's mean itself
-            u0 = _clip(m0 + s0 * D[j, 0, i] * z, l0, h0)
-            u1 = _clip(m1 + s1 * D[j, 1, i] * z, l1, h1)
-            u2 = _clip(m2 + s2 * D[j, 2, i] * z, l2, h2)
-            u3 = _clip(m3 + s3 * D[j, 3, i] * z, l3, h3)
-            D[j, 0, i] = u0 - o0
-            D[j, 1, i] = u1 - o1
-            D[j, 2, i] = u2 - o2
-            D[j, 3, i] = u3 - o3
-            x = (W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i], W[7, i], W[8, i], W[9, i],
-                 W[10, i], W[11, i], W[12, i])
-            W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = x[0], x[1], x[2]
-            fe = feasible_input(Pt, x[10], x[11], x[12], u0, u1, u2, u3, dt)
-            y = rk4_step(Pt, x, fe[0], fe[1], fe[2], fe[3], dt)
-            W[R_COST, i] += tracking_cost(Ct, y, rj) + input_cost(
-                Ct, u0, u1, u2, u3, bj, W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i])
-            W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
-            W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
-            W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
-        if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
-            # the box of the block's motions over this step; fin is NaN if a lane is not finite
-            lx = ly = lz = math.inf
-            hx = hy = hz = -math.inf
-            fin = ZERO
-            for i in range(n):
-                a, b = W[R_PREV, i], W[0, i]
-                lx, hx = min(lx, a, b), max(hx, a, b)
-                a, b = W[R_PREV + 1, i], W[1, i]
-                ly, hy = min(ly, a, b), max(hy, a, b)
-                a, b = W[R_PREV + 2, i], W[2, i]
-                lz, hz = min(lz, a, b), max(hz, a, b)
-                fin += (W[0, i] - W[0, i]) + (W[1, i] - W[1, i]) + (W[2, i] - W[2, i]) + (
-                    W[R_PREV, i] - W[R_PREV, i]) + (W[R_PREV + 1, i] - W[R_PREV + 1, i]) + (
-                    W[R_PREV + 2, i] - W[R_PREV + 2, i])
-            boxed = fin == 0.0 and broad
-            cut = use_field and boxed and (
-                field_box_bound(F, lx, ly, lz, hx, hy, hz, CUT_BLOCKS) - r_field > cut_static)
-            na = 0
-            for q in range(nm):
-                if not (boxed and chord_apart(Q, j, q, cut_moving, lx, ly, lz, hx, hy, hz)):
-                    for col in range(QCOLS):
-                        Qa[0, na, col] = Q[j, q, col]
-                    na += 1
-            static = obstacle_count(S) > 0 and not cut
-            if use_field and not cut:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
-                if cut_prev:  # loop for every lane, then refined for the few near an obstacle
-                    for i in range(n):  # (a cut step's reads were beyond the refinement's reach)
-                        W[R_CLR, i] = field_sd_nearest(F, W[R_PREV, i], W[R_PREV + 1, i],
-                                                       W[R_PREV + 2, i]) - r_field
-                for i in range(n):
-                    E[i] = field_sd_nearest(F, W[0, i], W[1, i], W[2, i]) - r_field
-                if refine:
-                    for i in range(n):
-                        if E[i] < near:
-                            E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
-            elif not use_field:
-                for i in range(n):
-                    E[i] = math.inf
-            if (static or na > 0) and not (boxed and (use_field or obstacle_count(S) == 0)):
-                obstacle_lanes(C, S, F, Qa, na, static, W, E, n)  # the exact primitives, non-finite lanes
-            elif static or na > 0:
-                # `cost.obstacle_terms` on the field and the moving chords, term by term over the
-                # lanes (the same expressions): loops that vectorise, and the point tests of
-                # `cost.field_step_clearance` only for the lanes whose end balls leave a gap
-                for i in range(n):
-                    G[i] = math.inf
-                    H[i] = False
-                if static:
-                    nu = 0
-                    for i in range(n):
-                        dx, dy, dz = W[0, i] - W[R_PREV, i], W[1, i] - W[R_PREV + 1, i], W[2, i] - W[R_PREV + 2, i]
-                        L = math.sqrt(dx * dx + dy * dy + dz * dz)
-                        G[i] = E[i]
-                        U[nu] = i
-                        nu += 0 if W[R_CLR, i] + E[i] - 2.0 * err >= L else 1
-                    for q in range(nu):
-                        i = U[q]
-                        cm = field_segment_sampled(F, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
-                                                   W[0, i], W[1, i], W[2, i], spacing)
-                        G[i] = cm if cm < G[i] else G[i]
-                    for i in range(n):
-                        H[i] = not (G[i] > 0.0)
-                if na > 0:
-                    moving_lanes(Qa, na, r_body, refine, W, G, H, M, n)
-                for i in range(n):
-                    W[R_COST, i] += obstacle_sum(C, H[i], G[i])
-            if not cut:
-                for i in range(n):
-                    W[R_CLR, i] = E[i]
-            cut_prev = cut
-    if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
-        A = np.zeros(LANES)  # one component's sums, contiguous over lanes (vectorised)
-        for g in range(G1):
-            A[:] = 0.0
-            for j in range(N):
-                for m in range(4):
-                    if std[m] > 0.0:
-                        d = means[g, j, m] - means[0, j, m]
-                        r = 1.0 / std[m]
-                        for i in range(LANES):
-                            e = (D[j, m, i] - d) * r
-                            A[i] += e * e
-            for i in range(n):
-                maha[k0 + i, g] = A[i]
-    for i in range(n):
-        k = k0 + i
-        for j in range(N):
-            noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
-            noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
-        cst = W[R_COST, i]
-        costs[k] = cst if math.isfinite(cst) else COST_CAP
-
-
 @njit(cache=True, parallel=True, nogil=True, fastmath=FAST, error_model="numpy")
 def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha):
     """Roll out K perturbed input sequences from x0 and write their costs.
@@ -357,14 +175,184 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     term by term over the lanes. The costs are those of `obstacle_cost` lane by lane (the
     path C[C_BROAD] = 0 takes; tests/test_moving.py).
     """
+    # Blocks of LANES rollouts of one component, one block per thread task. Within a block the
+    # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
+    # loop over lanes — the same scalar model and cost functions as `rollout_one` — has no loads
+    # that may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
+    N = means.shape[1]
     G1 = means.shape[0]
+    Pt = to_fixed_tuple(P, P_SIZE)
+    Ct = to_fixed_tuple(C, C_SIZE)
+    s0, s1, s2, s3 = std[0], std[1], std[2], std[3]
+    l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
+    h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
+    obstacles = has_obstacles(S, Q)
+    # `cost.end_clearance`'s test, made once here rather than in every lane's call
+    use_field = C[C_EXACT] == 0.0 and obstacle_count(S) > 0
+    r_field = F[0][FM_RADIUS]
+    refine = C[C_CLEAR] > 0.0 and C[C_MARGIN] > 0.0
+    near = C[C_MARGIN] + 2.0 * F[0][FM_ERR]
+    # the broad phase: a block's step is left out of the static field's terms when the field's
+    # bound over the box of its motions exceeds `cut_static` (no hit, no graded term, no
+    # refinement), and a moving obstacle when `chord_apart` holds at `cut_moving`
+    cut_static = (near if refine else 0.0) + CUT_SLACK
+    cut_moving = S[0][META_RADIUS] + (C[C_MARGIN] if refine else 0.0) + CUT_SLACK
+    nm = Q.shape[1]
+    broad = C[C_BROAD] != 0.0  # 0: every lane's step against everything (the reference path)
+    r_body = S[0][META_RADIUS]
+    err = F[0][FM_ERR]
+    spacing = C[C_SPACING] if C[C_SPACING] > 0.0 else sample_spacing(F, -1.0)  # as `cost.obstacle_terms`
     # the blocks of each component: component c has ceil(size_c / LANES) of them
     first = np.zeros(G1 + 1, np.int64)
     for c in range(G1):
         first[c + 1] = first[c] + (bounds[c + 1] - bounds[c] + LANES - 1) // LANES
     for blk in prange(first[G1]):
-        rollout_block(blk, first, P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key,
-                      noise, costs, maha)
+        c = 0
+        while blk >= first[c + 1]:
+            c += 1
+        k0 = bounds[c] + (blk - first[c]) * LANES
+        n = min(LANES, bounds[c + 1] - k0)
+        W = np.empty((ROWS, LANES), x0.dtype)  # the kernel's precision: x0's (float64 or float32)
+        D = np.empty((N, 4, LANES), x0.dtype)
+        E = np.empty(LANES, x0.dtype)
+        for i in range(LANES):
+            for r in range(13):
+                W[r, i] = x0[r]
+            W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
+            W[R_COST, i] = 0.0
+        c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])
+        for i in range(LANES):
+            W[R_CLR, i] = c0
+        Qa = np.empty((1, nm, QCOLS))  # the moving obstacles near this block at step j (chords)
+        cut_prev = False  # the last step's field reads were left out: W[R_CLR] is stale
+        G = np.empty(LANES)  # per lane: the least clearance of the step, its verdict, the moving
+        H = np.empty(LANES, np.bool_)  # obstacles' least distance, and the lanes whose end balls
+        M = np.empty(LANES)  # leave a gap (the fast path of `cost.obstacle_terms` below)
+        U = np.empty(LANES, np.int64)
+        # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
+        # from vectorising whatever loop they are in.
+        for i in range(n):
+            k = k0 + i
+            for j in range(N):
+                n0, n1, n2, n3 = normals4(Z, key, k, j, N)
+                D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
+        for j in range(N):
+            m0, m1, m2, m3 = means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3]
+            o0, o1, o2, o3 = means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3]
+            bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
+            rj = to_fixed_tuple(ref[j + 1], 13)
+            for i in range(n):
+                z = ZERO if k0 + i == bounds[c] else ONE  # the component's mean itself
+                u0 = _clip(m0 + s0 * D[j, 0, i] * z, l0, h0)
+                u1 = _clip(m1 + s1 * D[j, 1, i] * z, l1, h1)
+                u2 = _clip(m2 + s2 * D[j, 2, i] * z, l2, h2)
+                u3 = _clip(m3 + s3 * D[j, 3, i] * z, l3, h3)
+                D[j, 0, i] = u0 - o0
+                D[j, 1, i] = u1 - o1
+                D[j, 2, i] = u2 - o2
+                D[j, 3, i] = u3 - o3
+                x = (W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i], W[7, i], W[8, i], W[9, i],
+                     W[10, i], W[11, i], W[12, i])
+                W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = x[0], x[1], x[2]
+                fe = feasible_input(Pt, x[10], x[11], x[12], u0, u1, u2, u3, dt)
+                y = rk4_step(Pt, x, fe[0], fe[1], fe[2], fe[3], dt)
+                W[R_COST, i] += tracking_cost(Ct, y, rj) + input_cost(
+                    Ct, u0, u1, u2, u3, bj, W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i])
+                W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
+                W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
+                W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
+            if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
+                # the box of the block's motions over this step; fin is NaN if a lane is not finite
+                lx = ly = lz = math.inf
+                hx = hy = hz = -math.inf
+                fin = ZERO
+                for i in range(n):
+                    a, b = W[R_PREV, i], W[0, i]
+                    lx, hx = min(lx, a, b), max(hx, a, b)
+                    a, b = W[R_PREV + 1, i], W[1, i]
+                    ly, hy = min(ly, a, b), max(hy, a, b)
+                    a, b = W[R_PREV + 2, i], W[2, i]
+                    lz, hz = min(lz, a, b), max(hz, a, b)
+                    fin += (W[0, i] - W[0, i]) + (W[1, i] - W[1, i]) + (W[2, i] - W[2, i]) + (
+                        W[R_PREV, i] - W[R_PREV, i]) + (W[R_PREV + 1, i] - W[R_PREV + 1, i]) + (
+                        W[R_PREV + 2, i] - W[R_PREV + 2, i])
+                boxed = fin == 0.0 and broad
+                cut = use_field and boxed and (
+                    field_box_bound(F, lx, ly, lz, hx, hy, hz, CUT_BLOCKS) - r_field > cut_static)
+                na = 0
+                for q in range(nm):
+                    if not (boxed and chord_apart(Q, j, q, cut_moving, lx, ly, lz, hx, hy, hz)):
+                        for col in range(QCOLS):
+                            Qa[0, na, col] = Q[j, q, col]
+                        na += 1
+                static = obstacle_count(S) > 0 and not cut
+                if use_field and not cut:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
+                    if cut_prev:  # loop for every lane, then refined for the few near an obstacle
+                        for i in range(n):  # (a cut step's reads were beyond the refinement's reach)
+                            W[R_CLR, i] = field_sd_nearest(F, W[R_PREV, i], W[R_PREV + 1, i],
+                                                           W[R_PREV + 2, i]) - r_field
+                    for i in range(n):
+                        E[i] = field_sd_nearest(F, W[0, i], W[1, i], W[2, i]) - r_field
+                    if refine:
+                        for i in range(n):
+                            if E[i] < near:
+                                E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
+                elif not use_field:
+                    for i in range(n):
+                        E[i] = math.inf
+                if (static or na > 0) and not (boxed and (use_field or obstacle_count(S) == 0)):
+                    obstacle_lanes(C, S, F, Qa, na, static, W, E, n)  # the exact primitives, non-finite lanes
+                elif static or na > 0:
+                    # `cost.obstacle_terms` on the field and the moving chords, term by term over the
+                    # lanes (the same expressions): loops that vectorise, and the point tests of
+                    # `cost.field_step_clearance` only for the lanes whose end balls leave a gap
+                    for i in range(n):
+                        G[i] = math.inf
+                        H[i] = False
+                    if static:
+                        nu = 0
+                        for i in range(n):
+                            dx, dy, dz = W[0, i] - W[R_PREV, i], W[1, i] - W[R_PREV + 1, i], W[2, i] - W[R_PREV + 2, i]
+                            L = math.sqrt(dx * dx + dy * dy + dz * dz)
+                            G[i] = E[i]
+                            U[nu] = i
+                            nu += 0 if W[R_CLR, i] + E[i] - 2.0 * err >= L else 1
+                        for q in range(nu):
+                            i = U[q]
+                            cm = field_segment_sampled(F, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
+                                                       W[0, i], W[1, i], W[2, i], spacing)
+                            G[i] = cm if cm < G[i] else G[i]
+                        for i in range(n):
+                            H[i] = not (G[i] > 0.0)
+                    if na > 0:
+                        moving_lanes(Qa, na, r_body, refine, W, G, H, M, n)
+                    for i in range(n):
+                        W[R_COST, i] += obstacle_sum(C, H[i], G[i])
+                if not cut:
+                    for i in range(n):
+                        W[R_CLR, i] = E[i]
+                cut_prev = cut
+        if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
+            A = np.zeros(LANES)  # one component's sums, contiguous over lanes (vectorised)
+            for g in range(G1):
+                A[:] = 0.0
+                for j in range(N):
+                    for m in range(4):
+                        if std[m] > 0.0:
+                            d = means[g, j, m] - means[0, j, m]
+                            r = 1.0 / std[m]
+                            for i in range(LANES):
+                                e = (D[j, m, i] - d) * r
+                                A[i] += e * e
+                for i in range(n):
+                    maha[k0 + i, g] = A[i]
+        for i in range(n):
+            k = k0 + i
+            for j in range(N):
+                noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
+                noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
+            cst = W[R_COST, i]
+            costs[k] = cst if math.isfinite(cst) else COST_CAP
 
 
 WEIGHT_BLOCK = 1024  # rollouts per partial sum of eq. 4's normalisation (`softmin_weights`)
