@@ -135,7 +135,6 @@ def prefer_wide_vectors() -> bool:
     return True
 
 
-
 @contextmanager
 def compile_lock(name: str):
     """An exclusive lock `name`.lock in Numba's cache directory, shared by every process that uses
@@ -146,8 +145,9 @@ def compile_lock(name: str):
     try:
         import fcntl
 
-        path = Path(config.CACHE_DIR) / f"{name}.lock"
-        f = open(path, "a")
+        if not config.CACHE_DIR:  # Numba's own default (beside each module): no shared place
+            raise OSError("no cache directory")
+        f = open(Path(config.CACHE_DIR) / f"{name}.lock", "a")
     except (ImportError, OSError, TypeError):
         yield
         return
