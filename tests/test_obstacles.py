@@ -52,6 +52,25 @@ def test_rollout_through_an_obstacle_costs_at_least_c_obs(check):
     assert np.all(free < c_obs)
 
 
+def test_the_graded_term_rises_with_the_depth_inside_an_obstacle():
+    """c_clear (1 − c/m)² for clearance c < m, as before for a free step (c > 0); for a colliding
+    one (c ≤ 0) on top of c_obs, rising with the depth down to m (4 c_clear), flat below — so
+    that where every rollout collides the shallower is the cheaper, and a non-finite c never makes
+    the cost non-finite."""
+    from quadmppi.mppi.cost import obstacle_sum
+
+    cfg = qm.MPPIConfig()
+    C, w, m = pack_cost(cfg), cfg.c_clear, cfg.clearance_margin
+    for c in (0.01, 0.1, 0.29, 0.3, 1.0):
+        assert obstacle_sum(C, False, c) == pytest.approx(w * max(1 - c / m, 0.0) ** 2, rel=1e-12, abs=1e-12)
+    depth = np.array([0.0, -0.05, -0.15, -0.25, -m, -0.5, -2.0])
+    inside = np.array([obstacle_sum(C, True, c) for c in depth]) - cfg.c_obs
+    assert inside[0] == pytest.approx(w) and inside[4] == pytest.approx(4 * w)
+    assert np.all(np.diff(inside[:5]) > 0) and np.all(inside[4:] == inside[4])  # deeper costs more, to m
+    assert obstacle_sum(C, True, -math.inf) == pytest.approx(cfg.c_obs + 4 * w)
+    assert obstacle_sum(C, True, math.nan) == cfg.c_obs  # no clearance known: the indicator alone
+
+
 @pytest.fixture(scope="module")
 def pillar_run():
     from quadmppi.experiments.obstacles import run_scene
@@ -131,9 +150,10 @@ def test_field_verdicts_are_sound_and_tight_at_speed(name):
                       ref, ctrl._std, ctrl._lo, ctrl._hi, dt, iteration_key(1, 2), noise, out, maha)
     paths = np.empty((K, N + 1, 3))
     rollout_paths(ctrl._P, x0, nominal, noise, np.arange(K), dt, paths)
-    # the obstacle terms alone (same keys): c_obs per colliding step + the graded term (< c_clear per step)
+    # the obstacle terms alone (same keys): c_obs per colliding step + the graded term (≤ c_clear per
+    # free step, ≤ 4 c_clear per colliding one)
     obstacle = costs - free
-    assert obstacle.min() >= -1e-6 and N * cfg.c_clear < cfg.c_obs
+    assert obstacle.min() >= -1e-6 and N * 4 * cfg.c_clear < cfg.c_obs
     flagged = _assert_flags_sound_and_tight(scene, paths, obstacle)
     assert flagged.any() and not flagged.all()
 

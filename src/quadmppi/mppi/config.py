@@ -43,7 +43,7 @@ class MPPIConfig(Params):
     c_w: float = 20.0  # body-rate weight [s²/rad²]
     c_obs: float = 1e6  # collision cost per colliding state, eq. 22
     obstacle_margin: float = 0.15  # m, added to the scene's vehicle radius in the rollouts' collision check
-    c_clear: float = 2000.0  # weight of the graded clearance term c_clear (1 − c/m)² per step (cost.obstacle_cost)
+    c_clear: float = 2000.0  # weight of the graded clearance term c_clear (1 − max(c, −m)/m)² per step (cost.obstacle_sum)
     clearance_margin: float = 0.3  # m, margin m of the graded clearance term (beyond obstacle_margin)
     collision_check: str = "field"  # the rollouts' obstacle queries: "field" (distance field, O(1)) or "exact"
     field_resolution: float = 0.1  # m, cell of the distance field (interpolation error ≤ (√3/2)·resolution)

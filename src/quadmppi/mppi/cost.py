@@ -163,7 +163,7 @@ def moving_step(Q, j, r, graded, ax, ay, az, bx, by, bz):
 def obstacle_cost(C, S, F, Q, j, ax, ay, az, bx, by, bz, ca, cb):
     """The obstacle terms of rollout step j, the motion a → b:
 
-        c_obs · 1[the motion touches an obstacle]  +  c_clear (1 − c/m)²  if c < m,
+        c_obs · 1[the motion touches an obstacle]  +  c_clear (1 − max(c, −m)/m)²  if c < m,
 
     the indicator of eq. 22 on the whole segment, and a graded clearance term inside a margin m
     (Nav2's "critical cost" idea: of two collision-free rollouts the one farther from the
@@ -209,13 +209,21 @@ def obstacle_terms(C, S, F, Q, j, static, ax, ay, az, bx, by, bz, ca, cb):
 
 @_jit
 def obstacle_sum(C, hit, c):
-    """c_obs · 1[hit] + c_clear (1 − max(c, 0)/m)² if c < m: the terms of `obstacle_cost` from
-    its verdict and least clearance c."""
+    """c_obs · 1[hit] + c_clear (1 − max(c, −m)/m)² if c < m: the terms of `obstacle_cost` from
+    its verdict and least clearance c.
+
+    The graded term goes on rising inside the (inflated) obstacle, down to a depth of m (at most
+    4 c_clear per step), rather than stopping at c = 0. A step with c ≤ 0 has hit = True, so this
+    changes only colliding rollouts, whose weight e^(−c_obs/λ) is 0 (at λ = 100) while some
+    rollout is free: there the weights are the same. Where every rollout collides — the plant has drifted into the
+    rollouts' obstacle margin, which happens at a window taken at 12 m/s — it tells the rollouts
+    apart by how deep they are in, so the update steers back out instead of choosing among
+    equally costly collisions on tracking alone (`line_walls`: a graze of a window's corner)."""
     w = C[C_CLEAR]
     m = C[C_MARGIN]
     s = C[C_OBS] if hit else 0.0
     if w > 0.0 and m > 0.0 and c < m:
-        e = 1.0 - (c if c > 0.0 else 0.0) / m
+        e = 1.0 - (c if c > -m else -m) / m
         s += w * e * e
     return s
 
