@@ -215,10 +215,11 @@ def obstacle_sum(C, hit, c):
     The graded term goes on rising inside the (inflated) obstacle, down to a depth of m (at most
     4 c_clear per step), rather than stopping at c = 0. A step with c ≤ 0 has hit = True, so this
     changes only colliding rollouts, whose weight e^(−c_obs/λ) is 0 (at λ = 100) while some
-    rollout is free: there the weights are the same. Where every rollout collides — the plant has drifted into the
-    rollouts' obstacle margin, which happens at a window taken at 12 m/s — it tells the rollouts
-    apart by how deep they are in, so the update steers back out instead of choosing among
-    equally costly collisions on tracking alone (`line_walls`: a graze of a window's corner)."""
+    rollout is free: there the weights are the same. Where every rollout collides (the plant
+    has drifted into the rollouts' obstacle margin, which happens at a window taken at 12 m/s)
+    it tells the rollouts apart by how deep they are in, so the update steers back out instead
+    of choosing among equally costly collisions on tracking alone (`line_walls`: a graze of a
+    window's corner)."""
     w = C[C_CLEAR]
     m = C[C_MARGIN]
     s = C[C_OBS] if hit else 0.0
