@@ -236,17 +236,20 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
             for j in range(N):
                 n0, n1, n2, n3 = normals4(Z, key, k, j, N)
                 D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
+        i0 = bounds[c] - k0  # the component's first rollout is its mean itself: no noise
+        if 0 <= i0 < n:
+            for j in range(N):
+                D[j, 0, i0], D[j, 1, i0], D[j, 2, i0], D[j, 3, i0] = ZERO, ZERO, ZERO, ZERO
         for j in range(N):
             m0, m1, m2, m3 = means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3]
             o0, o1, o2, o3 = means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3]
             bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
             rj = to_fixed_tuple(ref[j + 1], 13)
             for i in range(n):
-                z = ZERO if k0 + i == bounds[c] else ONE  # the component's mean itself
-                u0 = _clip(m0 + s0 * D[j, 0, i] * z, l0, h0)
-                u1 = _clip(m1 + s1 * D[j, 1, i] * z, l1, h1)
-                u2 = _clip(m2 + s2 * D[j, 2, i] * z, l2, h2)
-                u3 = _clip(m3 + s3 * D[j, 3, i] * z, l3, h3)
+                u0 = _clip(m0 + s0 * D[j, 0, i], l0, h0)
+                u1 = _clip(m1 + s1 * D[j, 1, i], l1, h1)
+                u2 = _clip(m2 + s2 * D[j, 2, i], l2, h2)
+                u3 = _clip(m3 + s3 * D[j, 3, i], l3, h3)
                 D[j, 0, i] = u0 - o0
                 D[j, 1, i] = u1 - o1
                 D[j, 2, i] = u2 - o2
