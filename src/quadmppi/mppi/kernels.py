@@ -8,7 +8,7 @@ import numpy as np
 from numba import njit, prange
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from ..model.dynamics import ONE, P_SIZE, ZERO, feasible_input, rk4_step
+from ..model.dynamics import P_SIZE, ZERO, feasible_input, rk4_step
 from ..world.collision import META_RADIUS, obstacle_count
 from ..world.field import (FM_ERR, FM_RADIUS, field_box_bound, field_sd_clamped, field_sd_nearest,
                            field_segment_sampled, sample_spacing)
@@ -178,7 +178,10 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     # Blocks of LANES rollouts of one component, one block per thread task. Within a block the
     # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
     # loop over lanes — the same scalar model and cost functions as `rollout_one` — has no loads
-    # that may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512).
+    # that may alias its stores, and LLVM vectorises it across rollouts (AVX2/AVX-512). It holds
+    # no integer arithmetic either: LLVM sizes the vectors by the loop's widest type, and one int64
+    # test (the mean's own lane, once in it) made the float32 loop 4 lanes wide on AVX2 instead of 8
+    # (the kernel 1.3× slower), so that lane's noise is zeroed before the loop.
     N = means.shape[1]
     G1 = means.shape[0]
     Pt = to_fixed_tuple(P, P_SIZE)
