@@ -13,6 +13,7 @@ from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
+from numba import njit
 
 # -- Command.status: what produced a command, least to most severe. The index in STATUSES is the
 # code that `FlightLog.status` stores (0 = ok). A command carries one status: the most severe
@@ -82,6 +83,26 @@ def _vector(state, field: str) -> np.ndarray:
     return x
 
 
+def _flyable_copy(state) -> np.ndarray | None:
+    """A copy of `state` when it is a float64 13-vector of finite numbers with a unit quaternion
+    (the common case, tested in one compiled call: ~1 µs against ~15 for the general path), else
+    None: the caller's general path then says what is wrong with it."""
+    if type(state) is not np.ndarray or state.dtype != np.float64 or state.shape != (13,):
+        return None
+    x = state.copy()
+    return x if _finite_unit(x) else None
+
+
+@njit(cache=True)
+def _finite_unit(x) -> bool:
+    """All 13 entries finite and |‖q‖ − 1| ≤ QUAT_TOLERANCE (‖q‖ summed as `_norm` sums it)."""
+    for i in range(13):
+        if not math.isfinite(x[i]):
+            return False
+    n = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
+    return abs(n - 1.0) <= QUAT_TOLERANCE
+
+
 def _norm(q: np.ndarray) -> float:
     """‖q‖ of a finite q (inf when it exceeds the largest float; 0 below ~1e-154)."""
     w, x, y, z = (float(v) for v in q)
@@ -100,6 +121,9 @@ def _unit(q: np.ndarray) -> np.ndarray:
 
 def check_state(state: np.ndarray, field: str = "state") -> np.ndarray:
     """Validate a 13-vector state: finite, unit quaternion (within 1e-3); ValueError otherwise."""
+    x = _flyable_copy(state)
+    if x is not None:
+        return x
     x = _vector(state, field)
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{field}: contains NaN or inf ({x.tolist()}); expected 13 finite numbers")
@@ -113,6 +137,9 @@ def screen_state(state, safe_mode: bool, field: str = "state") -> tuple[np.ndarr
     """(x, status) of a state estimate. Without `safe_mode`: `check_state` (its ValueError) and OK.
     With it: (None, INVALID_STATE) for anything not 13 finite numbers or with ‖q‖ < 1e-6,
     (x with q normalised, REPAIRED) for another non-unit quaternion, else (x, OK)."""
+    x = _flyable_copy(state)
+    if x is not None:
+        return x, OK
     if not safe_mode:
         return check_state(state, field), OK
     try:

@@ -16,7 +16,7 @@ from ..command import (DEADLINE, FALLBACK, INVALID_REFERENCE, INVALID_STATE, OK,
 from ..model.dynamics import P_ETA, feasible_input
 from ..reference.flatness import flat_to_state
 from ..vehicle import VehicleParams
-from .config import MPPIConfig
+from .config import INPUT_COSTS, MPPIConfig
 from .cost import C_SPACING, pack_cost
 from .guides import guide_sequences, mixture_shift, policy_codes
 from .kernels import adapt_temperature, apply_update, rollout_costs, softmin_weights, weighted_sum
@@ -152,6 +152,7 @@ class MPPIController:
         self._weights = np.zeros(c.K)
         self._delta = np.zeros((c.N, 4))
         self._base = np.zeros((c.N, 4))
+        self._ref_u = np.zeros((c.N, 4))
         # the rollouts' floats: the config's on the CPU; the CUDA kernel is float64 (its results are
         # checked against the CPU's float64 kernel, tests/test_cuda_sim.py)
         self.precision = c.precision if backend == "cpu" else "float64"
@@ -220,14 +221,9 @@ class MPPIController:
         (`_references`); the command, with `status` or a worse one."""
         c = self.config
         ref, orig, guide = refs
-        ref_u = np.column_stack([ref.thrust / self._P[P_ETA], ref.body_rates])[: c.N]
-        nominal = self._resample(self.state, t_plan, ref_u)
-        if c.input_cost == "absolute":
-            self._base[:] = 0.0
-        elif c.input_cost == "hover":
-            self._base[:] = self._hover
-        else:
-            self._base[:] = ref_u
+        reference_inputs(ref.thrust, ref.state, self._P[P_ETA], INPUT_COSTS.index(c.input_cost), self._hover,
+                         self._ref_u, self._base)
+        nominal = self._resample(self.state, t_plan, self._ref_u)
         key = iteration_key(c.seed, self.state.iteration)
         if self._Q.shape[1]:
             moving_chords(self._M, t_plan, c.dt, c.N, self._Q)
@@ -241,10 +237,9 @@ class MPPIController:
                                 means=means, Q=self._Q, maha=self._maha)
         else:
             kn = self._kernel
-            args = (kn.cast(kn.P, self._P), kn.C, self._S, self._F, self._Q, kn.Z, kn.cast(kn.x0, x),
-                    kn.cast(kn.means, means), self._bounds, kn.cast(kn.base, self._base),
-                    kn.cast(kn.u_prev, self.state.u_prev), kn.cast(kn.ref, ref.state), kn.std, kn.lo, kn.hi, kn.dt,
-                    key, self._noise, self._costs, self._maha)
+            P, x0, m, base, u_prev, ref_x = kn.inputs(self._P, x, means, self._base, self.state.u_prev, ref.state)
+            args = (P, kn.C, self._S, self._F, self._Q, kn.Z, x0, m, self._bounds, base, u_prev, ref_x, kn.std, kn.lo,
+                    kn.hi, kn.dt, key, self._noise, self._costs, self._maha)
             if not kn.compiled:  # the first call: compiled (or loaded) once among the processes
                 compile_once(rollout_costs, *args)
                 kn.compiled = True
@@ -360,7 +355,7 @@ class MPPIController:
     def _sent(self, t: float | None, cmd: Command) -> Command:
         """`cmd`, recorded as sent at t (the delay compensation's history) when t is known."""
         if t is not None:
-            self._history.push(float(t), cmd.as_array())
+            self._history.push_command(float(t), cmd)
         return cmd
 
     def _plan_input(self, s: MPPIState, t: float) -> np.ndarray:
@@ -454,8 +449,7 @@ class MPPIController:
         it cannot fold in (a wild one: its filter overflows) restarts it at x, neutral estimates."""
         try:
             self._observer.update(t_est, x, self._history)
-            self._observer.write(self._P)
-            ok = bool(np.all(np.isfinite(self._P)))
+            ok = self._observer.write(self._P)
         except (np.linalg.LinAlgError, ArithmeticError):
             ok = False
         if not ok:
@@ -516,6 +510,17 @@ def copy_into(out, a):
 
 
 @njit(cache=True)
+def copy_inputs(P, x0, means, base, u_prev, ref, P_out, x0_out, means_out, base_out, u_prev_out, ref_out):
+    """`copy_into` for each of the kernel's per-iteration inputs (`_KernelInputs.inputs`)."""
+    copy_into(P_out, P)
+    copy_into(x0_out, x0)
+    copy_into(means_out, means)
+    copy_into(base_out, base)
+    copy_into(u_prev_out, u_prev)
+    copy_into(ref_out, ref)
+
+
+@njit(cache=True)
 def limited_command(P, x, u, dt, lo, hi, out):
     """The input u made feasible at the state x's rates (eqs. 13–15) and limited to [lo, hi]
     (thrust, rates): out = [F, ω_x, ω_y, ω_z]. False when a result is not finite."""
@@ -524,6 +529,18 @@ def limited_command(P, x, u, dt, lo, hi, out):
     for i in range(3):
         out[1 + i] = min(max(fe[4 + i], lo[1 + i]), hi[1 + i])
     return math.isfinite(fe[0]) and math.isfinite(fe[4]) and math.isfinite(fe[5]) and math.isfinite(fe[6])
+
+
+@njit(cache=True)
+def reference_inputs(thrust, ref_state, eta, base_kind, hover, ref_u, base):
+    """The reference's inputs over the horizon, ref_u[j] = [thrust_j / η, ω_ref,j] (j < N: the
+    nominal's tail), and the input cost's base = 0, hover or ref_u (base_kind: the index of
+    `MPPIConfig.input_cost` in INPUT_COSTS: absolute, hover, reference), in place."""
+    for j in range(ref_u.shape[0]):
+        ref_u[j, 0] = thrust[j] / eta
+        ref_u[j, 1], ref_u[j, 2], ref_u[j, 3] = ref_state[j, 10], ref_state[j, 11], ref_state[j, 12]
+        for m in range(4):
+            base[j, m] = 0.0 if base_kind == 0 else (hover[m] if base_kind == 1 else ref_u[j, m])
 
 
 @njit(cache=True)
@@ -565,14 +582,16 @@ class _KernelInputs:
         self.noise = np.zeros((K, N, 4), self.dtype)
         self.compiled = False  # the kernel's specialisation for these inputs is loaded in this process
 
-    @staticmethod
-    def cast(out, a):
-        """a itself (out None: float64), or a copied into `out` (float32; beyond its range ±inf,
-        which the kernel's cost cap takes as it takes a float64 overflow)."""
-        if out is None:
-            return a
-        copy_into(out, a if a.flags.c_contiguous else np.ascontiguousarray(a))
-        return out
+    def inputs(self, P, x0, means, base, u_prev, ref):
+        """What changes every iteration in the kernel's precision: the host's arrays themselves
+        (float64), or copied into the float32 ones in one compiled call (beyond float32's range
+        ±inf, which the kernel's cost cap takes as it takes a float64 overflow)."""
+        if self.P is None:
+            return P, x0, means, base, u_prev, ref
+        c = np.ascontiguousarray  # (copy_into reads its source as one flat run; the others are the controller's own)
+        copy_inputs(P, x0, means, base, c(u_prev), c(ref), self.P, self.x0, self.means, self.base, self.u_prev,
+                    self.ref)
+        return self.P, self.x0, self.means, self.base, self.u_prev, self.ref
 
 
 def _heading(q: np.ndarray) -> float:

@@ -271,6 +271,15 @@ class CommandHistory:
         self._u[i] = u
         self._n += 1
 
+    def push_command(self, t: float, cmd) -> None:
+        """`push(t, cmd.as_array())` without building the array (once per control period)."""
+        i = self._n % self._t.shape[0]
+        self._t[i] = t
+        u = self._u[i]
+        u[0] = cmd.thrust
+        u[1:] = cmd.body_rates
+        self._n += 1
+
     def segments(self, a: float, b: float, delay: float) -> tuple[np.ndarray, np.ndarray]:
         """The commands in effect over [a, b): (commands (m, 4), durations (m,)), in time order
         (views of work arrays, valid until the next call)."""
@@ -317,6 +326,26 @@ def observer_step(s, cov, r, rcov, lag, ez, cmds, durs, x, h, tau_r, mass, k1, k
     drag = np.array([kd * s[0], kd * s[1], kd * s[2]])
     translation_filter_step(s, cov, phi, drag, x[7:10], h, gravity, qt, rv, limt)
     rotation_filter_step(r, rcov, np.array([w0 / h, w1 / h, w2 / h]), x[10:13], h, tau_r, qr, rr, limr, gate)
+
+
+@njit(cache=True)
+def write_estimates(P, s, r, inertia, mass, drag_linear, dt):
+    """The filters' estimates into the rollout model's packed vector P: the force m d, the
+    thrust scale η, the drag (never below 0) and the torque J δ/dt (`DisturbanceObserver.write`).
+    Returns whether every entry of P is finite."""
+    for i in range(3):
+        P[P_FEXT + i] = mass * s[3 + i]
+    P[P_ETA] = s[6]
+    d = drag_linear + mass * s[7]
+    P[P_DRAG] = d if d > 0.0 else 0.0  # as Python's max(0.0, d), NaN included
+    # eq. 6 with τ_ext = J δ/dt turns δ more than commanded over one prediction step dt, as
+    # the offset δ does on the vehicle (eqs. 8–15 reach the commanded rate within dt)
+    for i in range(3):
+        P[P_TEXT + i] = inertia[i] * r[1, i] / dt
+    for i in range(P.shape[0]):
+        if not math.isfinite(P[i]):
+            return False
+    return True
 
 
 class DisturbanceObserver:
@@ -382,15 +411,10 @@ class DisturbanceObserver:
                       p.rate_gate)
         self._t = t
 
-    def write(self, P: np.ndarray) -> None:
-        """The estimates into the slots of the packed rollout-model vector P (in place)."""
-        m = self.vehicle.mass
-        P[P_FEXT:P_FEXT + 3] = m * self._s[3:6]
-        P[P_ETA] = self._s[6]
-        P[P_DRAG] = max(0.0, self.vehicle.drag_linear + m * self._s[7])
-        # eq. 6 with τ_ext = J δ/dt turns δ more than commanded over one prediction step dt, as
-        # the offset δ does on the vehicle (eqs. 8–15 reach the commanded rate within dt)
-        P[P_TEXT:P_TEXT + 3] = self._inertia * self._r[1] / self.dt
+    def write(self, P: np.ndarray) -> bool:
+        """The estimates into the slots of the packed rollout-model vector P (in place); whether
+        all of P is then finite."""
+        return write_estimates(P, self._s, self._r, self._inertia, self.vehicle.mass, self.vehicle.drag_linear, self.dt)
 
     @property
     def estimate(self) -> DisturbanceEstimate:
