@@ -314,3 +314,23 @@ def test_command_status_is_checked_and_defaults_to_ok():
     with pytest.raises(ValueError, match="status = 'bad': must be one of ok, repaired"):
         Command(10.0, np.zeros(3), "bad")
     assert worse(OK, REPAIRED, INVALID_STATE, DEADLINE) == INVALID_STATE
+
+
+@pytest.mark.parametrize("scale, expected", [(1.0 + 0.999e-3, OK), (1.0 - 0.999e-3, OK), (1.0 + 1.001e-3, REPAIRED),
+                                             (1.0 - 1.001e-3, REPAIRED)])
+@pytest.mark.parametrize("safe", [True, False])
+def test_the_compiled_state_check_accepts_what_the_general_one_does(scale, expected, safe):
+    """`screen_state`'s one-call test of a float64 13-vector (its common case) draws the line at
+    |‖q‖ − 1| = 1e-3 as the general path does, and returns a copy, never the caller's array."""
+    x = X0.copy()
+    x[3:7] = scale * np.array([0.5, 0.5, -0.5, 0.5])
+    if expected == REPAIRED and not safe:
+        with pytest.raises(ValueError, match="quaternion norm"):
+            screen_state(x, safe)
+        return
+    out, status = screen_state(x, safe)
+    assert status == expected and out is not x
+    if expected == OK:
+        np.testing.assert_array_equal(out, x)
+    out[0] += 1.0
+    assert x[0] == X0[0]
