@@ -99,9 +99,10 @@ def test_the_package_hash_covers_the_inlined_modules_and_not_the_cli():
 
 def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
     """Three processes start together on a cold cache and `compile_once` the same kernel: one
-    compiles it (a cache miss), the others wait for the lock and load its machine code (hits).
-    Without the lock each would compile it (three misses). Another specialisation of the same
-    kernel takes another lock."""
+    has it compiled (by a child process, into the cache), the others wait for the lock and load
+    its machine code; all three run the code loaded from the cache (a hit each, no process
+    compiles in itself: a miss). Without the lock each would compile it. Another specialisation
+    of the same kernel takes another lock."""
     mod = _tree(tmp_path / "lockpkg", {
         "__init__.py": "",
         "k.py": "from numba import njit\n\n@njit(cache=True)\ndef k(a):\n"
@@ -115,10 +116,10 @@ def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
         from lockpkg.k import k
         time.sleep(max(0.0, {{start}} - time.time()))
         a = np.arange(4.0)
-        compile_once(k, a)
-        compile_once(k, a)  # this process has it now: nothing more
+        first = compile_once(k, a)
+        again = compile_once(k, a)  # this process has it now: nothing more
         print(k.stats.cache_hits.get((k.typeof_pyval(a),), 0), k.stats.cache_misses.get((k.typeof_pyval(a),), 0),
-              k(a))
+              k(a), first, again)
         compile_once(k, np.arange(4))  # another specialisation: a lock of its own
     """)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
@@ -132,7 +133,8 @@ def test_processes_sharing_the_cache_compile_a_kernel_once(tmp_path):
     rows = [o[0].split() for o in outs]
     hits = sorted(int(r[0]) for r in rows)
     misses = sorted(int(r[1]) for r in rows)
-    assert misses == [0, 0, 1] and hits == [0, 1, 1], rows
+    assert misses == [0, 0, 0] and hits == [1, 1, 1], rows
+    assert sorted(r[3] for r in rows) == ["compiled", "loaded", "loaded"] and {r[4] for r in rows} == {"present"}, rows
     assert {float(r[2]) for r in rows} == {sum(i ** 1.5 for i in range(4))}
     # one lock per specialisation, so that the float32 and float64 kernels compile side by side
     assert len(list((tmp_path / "cache").glob("lockpkg.k.k-*.lock"))) == 2

@@ -19,6 +19,12 @@ Processes that share the cache compile a kernel once between them: `compile_once
 exclusive lock on a file beside the cache before compiling, and a process that waited for it
 finds the machine code on disk and loads it (the rollout kernel takes 1.5–2 min to compile, and
 the sweep's worker processes or the test run's two workers would otherwise all compile it).
+
+The process that holds the lock does not compile the kernel itself: a child process compiles
+it into the cache, and every process, that one included, runs the machine code loaded from
+the cache. Code compiled in the running process gives other last bits than the same code
+loaded from the cache (up to 1.4e-6 relative in the rollout kernel's float32 costs:
+benchmarks/RESULTS.md), so a seeded run on a cold cache would differ from the runs after it.
 """
 from __future__ import annotations
 
@@ -161,17 +167,67 @@ def compile_lock(name: str):
         f.close()  # releases the lock
 
 
-def compile_once(dispatcher, *args) -> None:
-    """Compile `dispatcher` for the types of `args` (as a call would type them) unless this
-    process has that specialisation, holding the `compile_lock` of that specialisation: of the
-    processes sharing the cache, one compiles it, the others load what it saved (while another
-    specialisation, say the other precision, compiles beside it)."""
+def compile_once(dispatcher, *args) -> str:
+    """Give this process `dispatcher`'s specialisation for the types of `args` (as a call would
+    type them), holding the `compile_lock` of that specialisation: of the processes sharing the
+    cache, one has it compiled, the others load what it saved (while another specialisation,
+    say the other precision, compiles beside it). Returns "present" (this process had it),
+    "loaded" (from the cache) or "compiled": by a child process into the cache, then loaded
+    (module docstring), or here where that cannot be done (no cache, no child process)."""
     if not hasattr(dispatcher, "typeof_pyval"):  # a plain function (a test's or a profiler's wrapper)
-        return
+        return "present"
     sig = tuple(dispatcher.typeof_pyval(a) for a in args)
     if sig in dispatcher.overloads:
-        return
+        return "present"
     name = f"{dispatcher.py_func.__module__}.{dispatcher.py_func.__qualname__}"
     key = hashlib.sha256(str(sig).encode()).hexdigest()[:12]  # one lock per specialisation
     with compile_lock(f"{name}-{key}"):
-        dispatcher.compile(sig)
+        if _load(dispatcher, sig):
+            return "loaded"
+        if not (_compile_in_child(dispatcher, sig) and _load(dispatcher, sig)):
+            dispatcher.compile(sig)
+        return "compiled"
+
+
+def _load(dispatcher, sig) -> bool:
+    """Add the specialisation `sig` from the disk cache, as a call's cache hit does; False
+    when the cache does not hold it."""
+    cache = getattr(dispatcher, "_cache", None)
+    try:
+        cres = cache.load_overload(sig, dispatcher.targetctx)
+    except Exception:  # noqa: BLE001 (no cache, an unreadable entry: the caller compiles)
+        return False
+    if cres is None:
+        return False
+    dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
+    dispatcher.add_overload(cres)
+    dispatcher._cache_hits[sig] += 1
+    return True
+
+
+_CHILD = """
+import importlib, pickle, sys
+paths, module, name, sig = pickle.load(sys.stdin.buffer)
+sys.path[:0] = [p for p in paths if p not in sys.path]
+getattr(importlib.import_module(module), name).compile(sig)
+"""
+
+
+def _compile_in_child(dispatcher, sig) -> bool:
+    """Compile `sig` of `dispatcher` (a module-level function with a disk cache) in a child
+    Python, which saves it to the cache; whether that child succeeded."""
+    import pickle
+    import subprocess
+    import sys
+
+    from numba.core.caching import NullCache
+
+    f = dispatcher.py_func
+    if isinstance(getattr(dispatcher, "_cache", None), NullCache) or "<locals>" in f.__qualname__:
+        return False
+    try:
+        payload = pickle.dumps((sys.path, f.__module__, f.__qualname__, sig))
+        done = subprocess.run([sys.executable, "-c", _CHILD], input=payload, capture_output=True, timeout=1800)
+    except (OSError, pickle.PicklingError, subprocess.SubprocessError):
+        return False
+    return done.returncode == 0
