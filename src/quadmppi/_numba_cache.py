@@ -201,7 +201,9 @@ def _load(dispatcher, sig) -> bool:
         return False
     dispatcher.targetctx.insert_user_function(cres.entry_point, cres.fndesc, [cres.library])
     dispatcher.add_overload(cres)
-    dispatcher._cache_hits[sig] += 1
+    hits = getattr(dispatcher, "_cache_hits", None)  # what `dispatcher.stats` reports
+    if hits is not None:
+        hits[sig] += 1
     return True
 
 
