@@ -266,19 +266,20 @@ class CommandHistory:
         self._n = 0
 
     def push(self, t: float, u: np.ndarray) -> None:
-        i = self._n % self._t.shape[0]
-        self._t[i] = t
-        self._u[i] = u
-        self._n += 1
+        self._slot(t)[:] = u
 
     def push_command(self, t: float, cmd) -> None:
         """`push(t, cmd.as_array())` without building the array (once per control period)."""
-        i = self._n % self._t.shape[0]
-        self._t[i] = t
-        u = self._u[i]
+        u = self._slot(t)
         u[0] = cmd.thrust
         u[1:] = cmd.body_rates
+
+    def _slot(self, t: float) -> np.ndarray:
+        """The ring's next row, taken for a command sent at t (its 4 entries to fill)."""
+        i = self._n % self._t.shape[0]
+        self._t[i] = t
         self._n += 1
+        return self._u[i]
 
     def segments(self, a: float, b: float, delay: float) -> tuple[np.ndarray, np.ndarray]:
         """The commands in effect over [a, b): (commands (m, 4), durations (m,)), in time order
