@@ -52,7 +52,7 @@ def kernel_time(K: int, N: int = 15, reps: int = 50) -> float:
     nominal = np.column_stack([ref.thrust, ref.body_rates])[:N].copy()
     args = (ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, nominal[None], ctrl._bounds, nominal,
             nominal[0], ref.state, ctrl._std, ctrl._lo, ctrl._hi, ctrl.config.dt, iteration_key(0, 1),
-            ctrl._noise, ctrl._costs, ctrl._maha)
+            ctrl._noise, ctrl._costs, ctrl._maha, 0.0, np.zeros(0), np.zeros((N, 4)))
     rollout_costs(*args)
     ts = []
     for _ in range(reps):

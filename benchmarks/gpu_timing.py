@@ -68,7 +68,8 @@ def equivalence(K: int = 1024, N: int = 15, steps: int = 20) -> dict:
         key = iteration_key(3, 7)
         noise, costs = np.zeros((K, N, 4)), np.zeros(K)
         rollout_costs(ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, nominal[None], ctrl._bounds, base, u_prev,
-                      ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, key, noise, costs, ctrl._maha)
+                      ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, key, noise, costs, ctrl._maha, 0.0, np.zeros(0),
+                      np.zeros((N, 4)))
         w, delta = np.zeros(K), np.zeros((N, 4))
         ess = weighted_update(costs, noise, cfg.lam, w, delta)
         gcosts = np.zeros(K)

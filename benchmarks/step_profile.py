@@ -23,8 +23,10 @@ from quadmppi.mppi import controller as cm
 from quadmppi.mppi import kernels as km
 from quadmppi.mppi.noise import NORMALS, NORMALS32, iteration_key
 
+# (rollout_costs includes eqs. 4–5, fused into its blocks at the default fixed λ)
 STAGES = ("screen_state", "_start_state", "_references", "_resample", "iteration_key", "rollout_costs",
-          "softmin_weights", "weighted_sum", "apply_update", "_output", "_sent")
+          "apply_update", "_output", "_sent")
+COSTS = 18  # the costs among rollout_costs's arguments
 
 
 def kernel_times(K: int, rounds: int = 40) -> dict:
@@ -40,7 +42,7 @@ def kernel_times(K: int, rounds: int = 40) -> dict:
         return (cv(ctrl._P), cv(ctrl._C), ctrl._S, ctrl._F, ctrl._Q, NORMALS if dt == np.float64 else NORMALS32,
                 cv(x0), cv(nominal[None]), ctrl._bounds, cv(nominal), cv(nominal[0]), cv(ref.state), cv(ctrl._std),
                 cv(ctrl._lo), cv(ctrl._hi), dt(c.dt), iteration_key(0, 1), np.zeros((K, N, 4), dt), np.zeros(K),
-                ctrl._maha.copy())
+                ctrl._maha.copy(), c.lam, np.zeros(0), np.zeros((N, 4)))
 
     runs = {"float64": args(np.float64), "float32": args(np.float32)}
     for a in runs.values():
@@ -53,7 +55,7 @@ def kernel_times(K: int, rounds: int = 40) -> dict:
                 t = time.perf_counter()
                 km.rollout_costs(*a)
                 ts[n].append(time.perf_counter() - t)
-    rel = np.abs(runs["float32"][-2] - runs["float64"][-2]) / np.abs(runs["float64"][-2])
+    rel = np.abs(runs["float32"][COSTS] - runs["float64"][COSTS]) / np.abs(runs["float64"][COSTS])
     out = {n: {"median_ms": float(np.median(v) * 1e3), "p99_ms": float(np.percentile(v, 99) * 1e3)} for n, v in ts.items()}
     out["cost_rel_diff_max"] = float(rel.max())
     return out
@@ -73,8 +75,7 @@ def stage_times(K: int, precision: str, iterations: int = 1000) -> dict:
 
     for name in ("_start_state", "_references", "_sent", "_output", "_resample"):
         setattr(ctrl, name, timed(name, getattr(ctrl, name)))
-    saved = {n: getattr(cm, n) for n in ("rollout_costs", "softmin_weights", "weighted_sum", "apply_update",
-                                          "screen_state", "iteration_key")}
+    saved = {n: getattr(cm, n) for n in ("rollout_costs", "apply_update", "screen_state", "iteration_key")}
     try:
         for n, f in saved.items():
             setattr(cm, n, timed(n, f))

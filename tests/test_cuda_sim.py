@@ -15,6 +15,7 @@ On a GPU, benchmarks/gpu.sh runs the same comparison on the device (K = 1024, N 
 """
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -73,7 +74,8 @@ def _case(scene_name, K, N, pos, vel, seed):
     # The CPU kernels, compiled, in this process.
     noise, costs, maha = np.zeros((K, N, 4)), np.zeros(K), np.zeros((K, G1))
     rollout_costs(ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, means, ctrl._bounds, base, c["u_prev"],
-                  ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, iteration_key(3, 7), noise, costs, maha)
+                  ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, iteration_key(3, 7), noise, costs, maha, 0.0, np.zeros(0),
+                  np.zeros((N, 4)))
     shift = np.zeros(K)
     if G1 > 1:
         mixture_shift(maha, np.diff(ctrl._bounds) / K, shift)
@@ -169,6 +171,94 @@ def test_cuda_controller_step_equals_cpu(simulated):
     np.testing.assert_allclose(sim["ctrl/commands"], c["commands"], rtol=1e-11, atol=1e-12)
     collided = c["costs"] >= MPPIConfig().c_obs
     assert collided.any() and not collided.all()
+
+
+@pytest.mark.parametrize("scene_name, K, guide_rollouts", [(None, 300, 4), ("pillar", 200, 70), ("pillar", 64, 4)])
+def test_fused_update_equals_the_weights_then_the_sum(scene_name, K, guide_rollouts):
+    """Eqs. 4–5 fused into the kernel's blocks (lam > 0: each block's log-sum-exp share, joined
+    in block order) give the delta and effective sample size of `softmin_weights` (with the
+    mixture's correction) then `weighted_sum`, to rounding: over several blocks per component,
+    partial last blocks, guide components, and colliding rollouts. The blocks' shares are
+    rescaled by e^(z_b − max z), so the identity holds for any spread of costs."""
+    N = 6
+    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, guide_rollouts=guide_rollouts, global_guide=False, precision="float64")
+    scene = qm.scenes.get(scene_name) if scene_name else None
+    ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
+    G1 = ctrl._bounds.shape[0] - 1
+    assert (G1 > 1) == (scene is not None)
+    rng = np.random.default_rng(K)
+    x0 = np.zeros(13)
+    x0[0:3], x0[3], x0[7:10] = (-1.6, 1.13, 3.0), 1.0, (6.0, 0.0, 0.0)
+    nominal = np.clip(ctrl._hover + rng.normal(0, 0.3, (N, 4)) * [3, 1, 1, 0.3], ctrl._lo, ctrl._hi)
+    means = np.clip(nominal[None] + rng.normal(0, 0.5, (G1, N, 4)) * (np.arange(G1) > 0)[:, None, None],
+                    ctrl._lo, ctrl._hi)
+    ref = np.tile(x0, (N + 1, 1))
+    ref[:, 0] += np.arange(N + 1) * cfg.dt * 6.0
+    args = (ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, means, ctrl._bounds, nominal.copy(),
+            ctrl._hover.copy(), ref, ctrl._std, ctrl._lo, ctrl._hi, cfg.dt, iteration_key(5, 9))
+    la = np.log(np.diff(ctrl._bounds) / K) if G1 > 1 else np.zeros(0)
+    for lam in (cfg.lam, 1e-3 * cfg.lam):  # the second: the weights spread over many orders of magnitude
+        noise, costs, maha = np.zeros((K, N, 4)), np.zeros(K), np.zeros((K, G1))
+        assert math.isnan(rollout_costs(*args, noise, costs, maha, 0.0, la, np.zeros((N, 4))))
+        shift = np.zeros(K)
+        if G1 > 1:
+            mixture_shift(maha, np.diff(ctrl._bounds) / K, shift)
+        weights, delta = np.zeros(K), np.zeros((N, 4))
+        ess = softmin_weights(costs, shift, lam, weights)
+        weighted_sum(weights, noise, delta)
+        fused = np.full((N, 4), np.nan)
+        noise2, costs2, maha2 = np.zeros_like(noise), np.zeros_like(costs), np.zeros_like(maha)
+        ess2 = rollout_costs(*args, noise2, costs2, maha2, lam, la, fused)
+        np.testing.assert_array_equal(costs2, costs)  # the same rollouts
+        np.testing.assert_array_equal(noise2, noise)
+        if scene is not None:
+            collided = costs >= cfg.c_obs
+            assert 0 < collided.sum() < K
+        np.testing.assert_allclose(fused, delta, rtol=1e-12, atol=1e-14 * np.abs(noise).max())
+        assert ess2 == pytest.approx(ess, rel=1e-12)
+        assert 1.0 <= ess2 <= K
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_a_fused_step_updates_by_the_weighted_noise_that_last_noise_draws_again(precision):
+    """A controller step with the fused update stores no noise; `last_noise` draws it again from
+    the step's inputs and key, and it is the noise that was weighted: the new nominal is
+    clip(old + Σ ω_k δu^k) with ω from the step's costs (eq. 4) and δu from `last_noise` (eq. 5)."""
+    cfg = MPPIConfig(K=200, precision=precision)
+    ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg)
+    traj = qm.trajectories.get("circle")
+    x = traj.sample(np.array([0.5]), mass=ctrl.vehicle.mass).state[0].copy()
+    x[0:3] += (0.2, -0.1, 0.1)
+    ctrl.reset(x, 0.5)
+    ctrl.step(0.5, x, traj)
+    ctrl.step(0.51, x, traj)
+    old = ctrl.last_inputs[1]
+    noise = ctrl.last_noise()
+    assert noise.dtype == np.dtype(precision) and np.abs(noise).max() > 0.1
+    weights, delta = np.zeros(cfg.K), np.zeros((cfg.N, 4))
+    ess = softmin_weights(ctrl.costs, np.zeros(cfg.K), cfg.lam, weights)
+    weighted_sum(weights, noise, delta)
+    assert ctrl.last_ess == pytest.approx(ess, rel=1e-9)
+    np.testing.assert_allclose(ctrl.state.nominal, np.clip(old + delta, ctrl._lo, ctrl._hi), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(ctrl.last_noise(), noise)  # drawn again: the same numbers
+
+
+def test_fused_update_of_all_non_finite_rollouts_is_uniform():
+    """All rollouts non-finite (cost COST_CAP): every weight is 1/K, so the fused update is the mean
+    noise and the effective sample size is K."""
+    K, N = 200, 5
+    cfg = MPPIConfig(K=K, N=N, precision="float64")
+    ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg)
+    x0 = np.zeros(13)
+    x0[3], x0[7] = 1.0, 1e308
+    nominal = np.tile(ctrl._hover, (N, 1))
+    noise, costs, delta = np.zeros((K, N, 4)), np.zeros(K), np.zeros((N, 4))
+    ess = rollout_costs(ctrl._P, ctrl._C, ctrl._S, ctrl._F, ctrl._Q, NORMALS, x0, nominal[None], ctrl._bounds,
+                        nominal, ctrl._hover.copy(), np.tile(x0, (N + 1, 1)), ctrl._std, ctrl._lo, ctrl._hi, cfg.dt,
+                        iteration_key(1, 2), noise, costs, np.zeros((K, 1)), cfg.lam, np.zeros(0), delta)
+    assert np.all(costs >= 1e300)
+    assert ess == pytest.approx(K, rel=1e-12)
+    np.testing.assert_allclose(delta, noise.mean(axis=0), rtol=1e-12, atol=1e-15)
 
 
 def test_backend_argument_is_checked():

@@ -140,7 +140,8 @@ def test_non_finite_rollouts_get_no_weight_and_all_of_them_still_give_finite_wei
     bad[7] = 1e308
     rollout_costs(veh.as_array(), pack_cost(cfg), empty_packed(0.25), empty_field(), empty_chords(), NORMALS, bad,
                   nominal[None], np.array([0, cfg.K]), nominal, nominal[0], ref.state, np.sqrt(cfg.sigma), lo, hi,
-                  cfg.dt, iteration_key(1, 2), noise, costs, np.zeros((cfg.K, 1)))
+                  cfg.dt, iteration_key(1, 2), noise, costs, np.zeros((cfg.K, 1)), 0.0, np.zeros(0),
+                  np.zeros((cfg.N, 4)))
     assert not np.any(costs < 1e300)
     w, delta = np.zeros(cfg.K), np.zeros((cfg.N, 4))
     weighted_update(costs, noise, 100.0, w, delta)

@@ -30,7 +30,8 @@ def _costs(scene, x0, nominal, K=16, N=10, dt=0.1, check="exact"):
     S = scene.packed() if scene is not None else empty_packed(0.1)
     F = DistanceField.from_scene(scene).packed if scene is not None and check == "field" else empty_field(0.1)
     rollout_costs(VEH.as_array(), pack_cost(cfg), S, F, empty_chords(), NORMALS, x0, nominal[None], np.array([0, K]),
-                  np.zeros((N, 4)), nominal[0], ref, np.zeros(4), lo, hi, dt, iteration_key(0, 0), noise, costs, maha)
+                  np.zeros((N, 4)), nominal[0], ref, np.zeros(4), lo, hi, dt, iteration_key(0, 0), noise, costs, maha,
+                  0.0, np.zeros(0), np.zeros((N, 4)))
     return costs, cfg.c_obs
 
 
@@ -147,7 +148,8 @@ def test_field_verdicts_are_sound_and_tight_at_speed(name):
     free = np.zeros(K)
     for S, F, Q, out in ((ctrl._S, ctrl._F, ctrl._Q, costs), (empty_packed(0.4), empty_field(), empty_chords(), free)):
         rollout_costs(ctrl._P, ctrl._C, S, F, Q, NORMALS, x0, nominal[None], np.array([0, K]), nominal, nominal[0],
-                      ref, ctrl._std, ctrl._lo, ctrl._hi, dt, iteration_key(1, 2), noise, out, maha)
+                      ref, ctrl._std, ctrl._lo, ctrl._hi, dt, iteration_key(1, 2), noise, out, maha, 0.0, np.zeros(0),
+                      np.zeros((N, 4)))
     paths = np.empty((K, N + 1, 3))
     rollout_paths(ctrl._P, x0, nominal, noise, np.arange(K), dt, paths)
     # the obstacle terms alone (same keys): c_obs per colliding step + the graded term (≤ c_clear per
@@ -238,7 +240,7 @@ def test_kernel_broad_phase_gives_the_lane_by_lane_costs():
             for C, o in ((ctrl._C, out[0]), (lane, out[1])):
                 rollout_costs(cv(ctrl._P), cv(C), ctrl._S, ctrl._F, ctrl._Q, Z, cv(x0), cv(nominal[None]), ctrl._bounds,
                               cv(nominal), cv(ctrl._hover), cv(ref.state), cv(ctrl._std), cv(ctrl._lo), cv(ctrl._hi),
-                              dtype(cfg.dt), iteration_key(1, 2), *o)
+                              dtype(cfg.dt), iteration_key(1, 2), *o, 0.0, np.zeros(0), np.zeros((N, 4)))
             # the reference path is compiled apart (`kernels.obstacle_lanes`): LLVM may fuse its
             # multiply-adds otherwise, so equal to rounding (measured 1.7e-16), verdicts exactly
             np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12, atol=0, err_msg=f"{name} {dtype}")

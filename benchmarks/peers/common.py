@@ -159,6 +159,7 @@ def quadmppi_nominal_cost(veh, cfg, x0, nominal, base, u_prev, ref) -> float:
         "base": base, "u_prev": u_prev, "ref": ref, "std": np.sqrt(prob.sigma), "lo": prob.u_min,
         "hi": prob.u_max, "dt": cfg.dt, "key": iteration_key(0, 0), "noise": noise, "costs": costs,
         "means": nominal[None], "bounds": np.array([0, 1]), "maha": np.zeros((1, 1)),
+        "lam": 0.0, "la": np.zeros(0), "delta": np.zeros((cfg.N, 4)),
     }
     try:  # the distance field and the moving obstacles, where the kernel takes them
         from quadmppi.world.field import empty_field

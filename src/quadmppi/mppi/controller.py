@@ -121,6 +121,8 @@ class MPPIController:
                              f"{c.guide_rollouts} leave fewer than 2 of K = {c.K} rollouts around the nominal")
         self._bounds = np.array([0, *(c.K - (G - i) * c.guide_rollouts for i in range(G)), c.K], dtype=np.int64)
         self._alpha = np.diff(self._bounds).astype(np.float64) / c.K
+        # log α where the weights take the mixture's correction (`guides.mixture_shift`), else empty
+        self._la = np.log(self._alpha) if G and c.guide_correction else np.zeros(0)
         self._lam = float(c.lam)
         self.safe_mode = safe_mode
         v = self.vehicle
@@ -165,6 +167,7 @@ class MPPIController:
         self.deadline_misses = 0  # steps that did, since the last `reset`
         self._hold: _Hover | None = None  # the hold flown while the reference gives NaN/inf (safe_mode)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
+        self._last_args: tuple | None = None  # the last kernel call's arguments (`last_noise`)
         self.state = self._initial_state(0.0)
         self._cuda = None  # backend "cuda": the rollouts and eq. 5 on the GPU (mppi/cuda.py)
         if backend == "cuda":
@@ -238,25 +241,21 @@ class MPPIController:
         else:
             kn = self._kernel
             P, x0, m, base, u_prev, ref_x = kn.inputs(self._P, x, means, self._base, self.state.u_prev, ref.state)
+            # eqs. 4–5 fused into the kernel's blocks at a fixed λ, without storing the noise; an
+            # adaptive λ weights afterwards, from the noise
+            lam, noise = (0.0, self._noise) if c.adaptive_lambda else (self._lam, kn.no_noise)
             args = (P, kn.C, self._S, self._F, self._Q, kn.Z, x0, m, self._bounds, base, u_prev, ref_x, kn.std, kn.lo,
-                    kn.hi, kn.dt, key, self._noise, self._costs, self._maha)
+                    kn.hi, kn.dt, key, noise, self._costs, self._maha, lam, self._la, self._delta)
+            self._last_args = args
             if not kn.compiled:  # the first call: compiled (or loaded) once among the processes
                 compile_once(rollout_costs, *args)
                 kn.compiled = True
-            rollout_costs(*args)
-        if self._policies.shape[0] and c.guide_correction:
-            mixture_shift(self._maha, self._alpha, self._shift)
-        if c.adaptive_lambda:
-            lo, hi = c.lam_range
-            self._lam, self.last_ess = adapt_temperature(self._costs, self._shift, self._lam, c.ess_target * c.K,
-                                                         lo, hi, self._weights)
+            ess = rollout_costs(*args)
+        if self._cuda is not None or c.adaptive_lambda:
+            self.last_ess = self._weigh()
         else:
-            self.last_ess = softmin_weights(self._costs, self._shift, self._lam, self._weights)
+            self.last_ess = ess
         self.last_lambda = self._lam
-        if self._cuda is not None:
-            self._cuda.sum(self._weights, self._delta)
-        else:
-            weighted_sum(self._weights, self._noise, self._delta)
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
         late = c.deadline is not None and time.perf_counter() - started > c.deadline
         if not apply_update(nominal, self._delta, self._lo, self._hi):  # a non-finite update is dropped: the last plan flies
@@ -273,6 +272,37 @@ class MPPIController:
             return cmd.with_status(worse(cmd.status, status))
         self.state = MPPIState(nominal, t_plan, nominal[0].copy(), self.state.iteration + 1)
         return self._output(x, nominal[0], status)
+
+    def last_noise(self) -> np.ndarray:
+        """The noise δu^k (K, N, 4) of the last iteration's rollouts, relative to its nominal
+        (`inspect.last_rollouts`): copied from the device (CUDA), or drawn again by the kernel
+        from the same inputs and key where the fused update did not store it. The noise is a
+        pure function of those (`mppi/noise.py`), so these are exactly the rollouts weighted."""
+        if self._cuda is not None:
+            self._cuda.noise(self._noise)
+        elif self._last_args is not None and self._last_args[17] is self._kernel.no_noise:
+            c = self.config
+            rollout_costs(*self._last_args[:17], self._noise, np.empty(c.K), np.empty_like(self._maha), 0.0, self._la,
+                          np.empty((c.N, 4)))
+        return self._noise
+
+    def _weigh(self) -> float:
+        """Eqs. 4–5 after the rollouts (the CUDA backend, an adaptive λ): the weights, with the
+        mixture's correction, then delta; returns the effective sample size."""
+        c = self.config
+        if self._la.shape[0]:
+            mixture_shift(self._maha, self._alpha, self._shift)
+        if c.adaptive_lambda:
+            lo, hi = c.lam_range
+            self._lam, ess = adapt_temperature(self._costs, self._shift, self._lam, c.ess_target * c.K, lo, hi,
+                                               self._weights)
+        else:
+            ess = softmin_weights(self._costs, self._shift, self._lam, self._weights)
+        if self._cuda is not None:
+            self._cuda.sum(self._weights, self._delta)
+        else:
+            weighted_sum(self._weights, self._noise, self._delta)
+        return ess
 
     def planned(self, t: float, state: np.ndarray) -> Command:
         """The command the last nominal sequence plans for time t [s] (a missed deadline's
@@ -496,7 +526,7 @@ class MPPIController:
         z = np.zeros((1, 3))  # the hover skips the flatness map that every other reference's samples run
         flat_to_state(z, z, z, z, np.zeros(1), np.zeros(1))
         self.reset(x, 0.0)
-        self.last_inputs = None
+        self.last_inputs = self._last_args = None
 
 
 @njit(cache=True)
@@ -580,6 +610,7 @@ class _KernelInputs:
             (None,) * 6 if same else
             tuple(np.zeros(shape, self.dtype) for shape in (P.shape, 13, 4, means.shape, base.shape, (N + 1, 13))))
         self.noise = np.zeros((K, N, 4), self.dtype)
+        self.no_noise = np.zeros((0, N, 4), self.dtype)  # the fused update's: the kernel stores no noise
         self.compiled = False  # the kernel's specialisation for these inputs is loaded in this process
 
     def inputs(self, P, x0, means, base, u_prev, ref):

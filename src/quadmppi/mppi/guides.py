@@ -132,6 +132,21 @@ def guide_sequences(P, x0, policies, ref_state, ref_acc, ref_yaw, guide_state, g
             x = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
 
 
+@njit(cache=True, inline="always")
+def rollout_shift(maha, la, k):
+    """−log(p(u_k)/q(u_k)) of rollout k (`mixture_shift`), la = log α."""
+    m = -1e300
+    for c in range(maha.shape[1]):
+        v = la[c] - 0.5 * maha[k, c]
+        m = v if v > m else m
+    s = 0.0
+    for c in range(maha.shape[1]):
+        e = la[c] - 0.5 * maha[k, c] - m
+        if e > -40.0:
+            s += math.exp(e)
+    return 0.5 * maha[k, 0] + m + (math.log(s) if s != 1.0 else 0.0)
+
+
 @njit(cache=True)
 def mixture_shift(maha, alpha, out):
     """out[k] = −log(p(u_k)/q(u_k)) for the mixture proposal q = Σ_c α_c N(μ_c, Σ) and the MPPI
@@ -141,20 +156,11 @@ def mixture_shift(maha, alpha, out):
 
     The importance weight of rollout k is then exp(−S_k/λ − out[k]) (eq. 4 with the mixture
     correction); with one component (α_0 = 1) out = 0 and eq. 4 is unchanged. Terms below
-    e⁻⁴⁰ of the largest are left out of the sum (their share is < 1e-17)."""
-    K, G1 = maha.shape
+    e⁻⁴⁰ of the largest are left out of the sum (their share is < 1e-17). The rollout kernel
+    computes the same per rollout (`rollout_shift`) when it fuses eqs. 4–5 into its blocks."""
     la = np.log(alpha)
-    for k in range(K):
-        m = -1e300
-        for c in range(G1):
-            v = la[c] - 0.5 * maha[k, c]
-            m = v if v > m else m
-        s = 0.0
-        for c in range(G1):
-            e = la[c] - 0.5 * maha[k, c] - m
-            if e > -40.0:
-                s += math.exp(e)
-        out[k] = 0.5 * maha[k, 0] + m + (math.log(s) if s != 1.0 else 0.0)
+    for k in range(maha.shape[0]):
+        out[k] = rollout_shift(maha, la, k)
 
 
 def policy_codes(names) -> np.ndarray:

@@ -32,13 +32,12 @@ def last_rollouts(ctrl, count: int = 100, seed: int = 0):
     they are exactly the ones that were weighted.
     """
     x0, nominal = ctrl.last_inputs
-    if getattr(ctrl, "_cuda", None) is not None:  # the CUDA backend keeps the noise on the device
-        ctrl._cuda.noise(ctrl._noise)
+    noise = ctrl.last_noise()
     K = ctrl.config.K
     rng = np.random.default_rng(seed)
     index = np.sort(rng.choice(K, size=min(count, K), replace=False)).astype(np.int64)
     out = np.empty((len(index), ctrl.config.N + 1, 3))
-    rollout_paths(ctrl._P, x0, nominal, ctrl._noise, index, ctrl.config.dt, out)
+    rollout_paths(ctrl._P, x0, nominal, noise, index, ctrl.config.dt, out)
     return out, ctrl.costs[index]
 
 
@@ -53,5 +52,5 @@ def guide_rollouts(ctrl) -> list[tuple[str, np.ndarray]]:
     names = {v: k for k, v in GUIDE_NAMES.items()}
     index = ctrl._bounds[1:-1].astype(np.int64)
     out = np.empty((len(index), ctrl.config.N + 1, 3))
-    rollout_paths(ctrl._P, x0, nominal, ctrl._noise, index, ctrl.config.dt, out)
+    rollout_paths(ctrl._P, x0, nominal, ctrl.last_noise(), index, ctrl.config.dt, out)
     return [(names[int(p)], out[i]) for i, p in enumerate(ctrl._policies)]

@@ -13,6 +13,7 @@ from ..world.collision import META_RADIUS, obstacle_count
 from ..world.field import (FM_ERR, FM_RADIUS, field_box_bound, field_sd_clamped, field_sd_nearest,
                            field_segment_sampled, sample_spacing)
 from ..world.moving import Q_C0, Q_C1, Q_GROW, Q_HALF, Q_KIND, Q_RADIUS, QCOLS, chord_apart, pair_hit, shape_sd
+from .guides import rollout_shift
 from .cost import (C_BROAD, C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, C_SPACING, end_clearance, has_obstacles, input_cost,
                    obstacle_cost, obstacle_sum, obstacle_terms, tracking_cost)
 from .noise import normals4
@@ -149,14 +150,18 @@ def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
 
 
 @njit(cache=True, parallel=True, nogil=True, fastmath=FAST, error_model="numpy")
-def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha):
-    """Roll out K perturbed input sequences from x0 and write their costs.
+def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha,
+                  lam, la, delta):
+    """Roll out K perturbed input sequences from x0 and write their costs; with λ = lam > 0,
+    also the update of eqs. 4–5 into delta (N, 4), returning the effective sample size.
 
     The K rollouts are drawn from G+1 components (the mixture of `guides`): rollouts
     bounds[c] ≤ k < bounds[c+1] sample around means[c] (N, 4), means[0] being the nominal:
     u_j^k = clip(means[c, j] + σ ⊙ n_j^k, lo, hi) with n from the counter-based generator, and
     the first rollout of each component is its mean itself. `noise[k, j]` receives u_j^k −
-    u_j^nom (relative to the nominal, as eq. 5 needs); with G ≥ 1, maha[k, c] receives
+    u_j^nom (relative to the nominal, as eq. 5 needs), unless noise is empty (0, N, 4): storing
+    it takes 7 % of the kernel at K = 8192, and it is a pure function of the inputs and the
+    key, so whoever needs it later draws it again (`MPPIController.last_noise`); with G ≥ 1, maha[k, c] receives
     ‖u^k − means[c]‖²_Σ⁻¹ over the horizon (`guides.mixture_shift` turns it into the
     importance correction). Each step makes u feasible (eqs. 8–15), advances one RK4 step of
     eq. 6 and adds ρ_ref(x_{j+1}, ref_{j+1}) + ‖u_j − base_j‖²_R +
@@ -174,6 +179,14 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     the vehicle radius plus that margin: terms that would be 0 are not computed. The rest runs
     term by term over the lanes. The costs are those of `obstacle_cost` lane by lane (the
     path C[C_BROAD] = 0 takes; tests/test_moving.py).
+
+    Eqs. 4–5 fused (lam > 0): each block also leaves its share of the update while its noise is
+    still in cache — with z_k = −S_k/λ − shift_k (shift_k = `guides.rollout_shift` with
+    la = log α, or 0 when la is empty) and z_b its largest z, the sums s_b = Σ e^(z_k − z_b),
+    q_b = Σ e^(2(z_k − z_b)) and d_b = Σ e^(z_k − z_b) δu^k — and `combine_blocks` joins them in
+    block order: delta = Σ_k ω_k δu^k with ω_k = e^(z_k − max z)/η, as `softmin_weights` and
+    `weighted_sum` give it (to rounding), the same whatever the thread count. lam = 0 leaves
+    delta alone and returns NaN: the caller weights the costs itself (an adaptive λ).
     """
     # Blocks of LANES rollouts of one component, one block per thread task. Within a block the
     # state lives in a (ROWS, LANES) array and the vehicle and cost parameters in tuples, so the
@@ -209,6 +222,9 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     first = np.zeros(G1 + 1, np.int64)
     for c in range(G1):
         first[c + 1] = first[c] + (bounds[c + 1] - bounds[c] + LANES - 1) // LANES
+    fused = lam > 0.0
+    keep = noise.shape[0] > 0  # (0, N, 4): the noise is not stored (the fused update has no need of it)
+    part = np.empty((first[G1] if fused else 0, 3 + 4 * N))  # the blocks' shares of eqs. 4–5
     for blk in prange(first[G1]):
         c = 0
         while blk >= first[c + 1]:
@@ -354,11 +370,68 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
                     maha[k0 + i, g] = A[i]
         for i in range(n):
             k = k0 + i
-            for j in range(N):
-                noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
-                noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
+            if keep:
+                for j in range(N):
+                    noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
+                    noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
             cst = W[R_COST, i]
             costs[k] = cst if math.isfinite(cst) else COST_CAP
+        if fused:
+            block_share(costs, maha, la, lam, D, k0, n, M, part[blk])
+    if not fused:
+        return math.nan
+    return combine_blocks(part, delta)
+
+
+@njit(cache=True, inline="always")
+def block_share(costs, maha, la, lam, D, k0, n, Y, out):
+    """One block's share of eqs. 4–5 (`rollout_costs`): out = (z_b, s_b, q_b, d_b (N·4)) over its
+    rollouts k0 … k0 + n − 1, whose noise is D (N, 4, lanes); Y (lanes) is scratch."""
+    zb = -math.inf
+    for i in range(n):
+        k = k0 + i
+        z = -costs[k] / lam - (rollout_shift(maha, la, k) if la.shape[0] > 0 else 0.0)
+        Y[i] = z
+        zb = z if z > zb else zb
+    s = q = 0.0
+    for i in range(n):  # a block whose z are all −∞ (a λ so small that −COST_CAP/λ overflows) has no weight
+        w = math.exp(Y[i] - zb) if Y[i] > -math.inf else 0.0
+        Y[i] = w
+        s += w
+        q += w * w
+    N = D.shape[0]
+    for j in range(N):  # (D is finite: clipped inputs less the finite nominal; no 0·inf to guard)
+        for m in range(4):
+            a = 0.0
+            for i in range(n):
+                a += Y[i] * D[j, m, i]
+            out[3 + 4 * j + m] = a
+    out[0], out[1], out[2] = zb, s, q
+
+
+@njit(cache=True, inline="always")
+def combine_blocks(part, delta):
+    """Eqs. 4–5 from the blocks' shares (`block_share`), added in block order: with z = max z_b,
+    f_b = e^(z_b − z) and η = Σ f_b s_b, delta = Σ f_b d_b / η; returns the effective sample size
+    1/Σω² = η² / Σ f_b² q_b."""
+    z = -math.inf
+    for b in range(part.shape[0]):
+        z = part[b, 0] if part[b, 0] > z else z
+    L = part.shape[1] - 3
+    out = delta.reshape(L)
+    for i in range(L):
+        out[i] = 0.0
+    eta = q = 0.0
+    for b in range(part.shape[0]):
+        f = math.exp(part[b, 0] - z) if part[b, 0] > -math.inf else 0.0
+        eta += f * part[b, 1]
+        q += f * f * part[b, 2]
+        for i in range(L):
+            out[i] += f * part[b, 3 + i]
+    r = 1.0 / eta
+    for i in range(L):
+        out[i] *= r
+    return eta * eta / q
 
 
 WEIGHT_BLOCK = 1024  # rollouts per partial sum of eq. 4's normalisation (`softmin_weights`)
