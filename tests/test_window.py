@@ -40,6 +40,35 @@ def test_rows_are_the_trajectorys_samples_at_the_times_asked_for():
     assert traj.calls == 2  # 40 iterations from two stretches (each reaches 100 periods ahead)
 
 
+def test_a_stretch_that_runs_out_is_followed_by_one_twice_as_long():
+    """While one trajectory is flown on the grid, each stretch that runs out is followed by one
+    twice as long, up to max_rows; another trajectory starts again at rows. Every row is still
+    the trajectory's sample at the time asked for."""
+    lengths = []
+
+    class Recording(Counting):
+        def sample(self, times, mass=None):
+            lengths.append(len(times))
+            return super().sample(times, mass)
+
+    traj = Recording(qm.trajectories.get("eight"))
+    w = ReferenceWindow(H, 175, 175 + 1600)
+    for i in range(3000):
+        times = _times(0.2 + i * H)
+        rows = w.sample(traj, times, 1.0)
+        if i % 97 == 0:
+            np.testing.assert_allclose(rows.state, traj.base.sample(times, mass=1.0).state, rtol=0, atol=1e-9)
+    assert lengths == [175, 350, 700, 1400, 1775]  # served 101, 276, 626, 1326, then the rest
+    other = Recording(qm.trajectories.get("eight"))
+    assert w.sample(other, _times(0.2 + 3000 * H), 1.0) is not None
+    assert lengths[-1] == 175
+    no_growth = ReferenceWindow(H, 175)
+    lengths.clear()
+    for i in range(300):
+        no_growth.sample(traj, _times(0.2 + i * H), 1.0)
+    assert lengths == [175, 175, 175]
+
+
 def test_off_the_grid_another_trajectory_or_mass_samples_anew():
     a, b = Counting(qm.trajectories.get("circle")), Counting(qm.trajectories.get("circle"))
     w = ReferenceWindow(H, 175)

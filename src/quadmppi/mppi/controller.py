@@ -29,6 +29,7 @@ from ..world.moving import QCOLS, empty_moving, moving_chords
 
 
 WINDOW_AHEAD = 100  # control periods a reference window reaches beyond the horizon (mppi/window.py)
+WINDOW_GROWTH = 16  # and at most this many times as far, while one trajectory is flown
 
 
 @dataclass(frozen=True)
@@ -138,7 +139,8 @@ class MPPIController:
         # the reference windows of what the cost tracks, the reference and its repair (guides), where
         # the horizon's times fall on the control periods' grid (dt a whole number of periods)
         per = c.dt / c.control_period
-        self._windows = ([ReferenceWindow(c.control_period, int(round(c.N * per)) + WINDOW_AHEAD) for _ in range(3)]
+        rows = int(round(c.N * per)) + WINDOW_AHEAD
+        self._windows = ([ReferenceWindow(c.control_period, rows, rows + WINDOW_GROWTH * WINDOW_AHEAD) for _ in range(3)]
                          if abs(per - round(per)) < 1e-9 else [])
         self._P0 = self._P.copy()  # the vehicle without estimates
         self._observer = (DisturbanceObserver(v, c.observer, c.dt, c.command_delay)

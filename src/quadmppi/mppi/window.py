@@ -10,6 +10,14 @@ step: more than 1e-6 h away from a grid point), beyond the stretch, another traj
 object or another mass samples a new stretch. A served row is the trajectory's value at the
 grid time, within 1e-6 h (1e-8 s at 100 Hz) of the time asked for.
 
+A stretch's sampling is the one slow iteration among those it serves: ~0.1–0.25 ms at 175
+rows, once every 100 iterations, which is exactly the iteration time's p99. So while one
+trajectory is flown on the grid, each stretch that runs out is followed by one twice as long
+(up to `max_rows`; the controller's: 1775 rows, 17 s at 100 Hz). With 175 rows first, the
+slow iterations come at 100, 375, 1000, 2325, … iterations, then one in 1700 (~0.5 ms each:
+the fixed cost of a sampling plus ~0.3 µs a row). Another trajectory object (a new repair of the global guide), another
+mass or a time off the grid starts again at `rows`.
+
 Where a stretch served no iteration but its first (irregular steps), the next
 `BACKOFF` iterations sample their own times: the window then costs nothing. A stretch that
 is not finite everywhere (or whose sampling raises) is not kept: those
@@ -46,9 +54,11 @@ class ReferenceWindow:
 
     BACKOFF = 20  # iterations sampled directly after a stretch that served only its own
 
-    def __init__(self, h: float, rows: int) -> None:
+    def __init__(self, h: float, rows: int, max_rows: int | None = None) -> None:
         self.h = float(h)
-        self.rows = int(rows)
+        self.rows = int(rows)  # grid points of a first stretch (the horizon and the periods beyond)
+        self.max_rows = self.rows if max_rows is None else max(int(max_rows), self.rows)
+        self._rows = self.rows  # grid points of the present stretch
         self._key = None  # (trajectory, mass) of the stretch
         self._t0 = 0.0
         self._stretch = None  # Rows over the grid
@@ -62,11 +72,13 @@ class ReferenceWindow:
         if idx is None:
             if self._stretch is not None and self._served <= 1:
                 self._skip = self.BACKOFF
+            ran_out = self._ran_out(trajectory, times, mass)
+            self._rows = min(2 * self._rows, self.max_rows) if ran_out else self.rows
             self._stretch = None
             if self._skip > 0:
                 self._skip -= 1
                 return None
-            grid = times[0] + np.arange(self.rows) * self.h
+            grid = times[0] + np.arange(self._rows) * self.h
             if grid[-1] < times[-1]:
                 return None  # the horizon is longer than the stretch: nothing to gain
             s = sample_reference(trajectory, grid, COLUMNS, True, mass=mass)
@@ -93,9 +105,16 @@ class ReferenceWindow:
         if abs(q0 - m0) > 1e-6 or abs(qs - step) * (n - 1) > 1e-6 or m0 < 0 or step < 1:
             return None
         last = m0 + step * (n - 1)
-        return slice(m0, last + 1, step) if last < self.rows else None
+        return slice(m0, last + 1, step) if last < self._rows else None
+
+    def _ran_out(self, trajectory, times: np.ndarray, mass: float) -> bool:
+        """Whether `times` follow the present stretch of the same trajectory and mass, beyond its end."""
+        if self._stretch is None or self._key[0] is not trajectory or self._key[1] != mass:
+            return False
+        return times[-1] > self._t0 + (self._rows - 1) * self.h and times[0] >= self._t0
 
     def clear(self) -> None:
         self._key = None
         self._stretch = None
         self._skip = 0
+        self._rows = self.rows
