@@ -36,6 +36,44 @@ class Hold:
         return qm.reference.ReferenceSample.from_flat(t, flat, mass, gravity)
 
 
+# ------------------------------------------------------------------------ the filter's algebra
+
+
+def test_translation_filter_step_is_the_ekf_in_matrix_form():
+    """The filter's loops compute the EKF of its docstring: P = F cov Fᵀ + Q, S = H P Hᵀ + r² I,
+    K = P Hᵀ S⁻¹, s += K (v̂ − s_v), cov = sym(P − K H P) with H = [I 0] (NumPy's matrix
+    products and inverse as the reference), over random states and covariances."""
+    from quadmppi.mppi.observer import inverse3, translation_filter_step
+
+    rng = np.random.default_rng(7)
+    q, r, h, g = np.array([0.5, 0.2, 0.05, 0.01]), 0.05, 0.01, 9.81
+    lim = np.array([1e3, -1e3, 1e3, 1e3])  # wide: the clamps are not what is checked here
+    for _ in range(20):
+        s = rng.normal(size=8)
+        A = rng.normal(size=(8, 8))
+        cov = A @ A.T + 0.1 * np.eye(8)
+        phi, drag, v = rng.normal(size=3), rng.normal(size=3) * 0.1, rng.normal(size=3)
+        F = np.eye(8)
+        F[0:3, 0:3] *= 1.0 - h * s[7]
+        F[0:3, 3:6] = h * np.eye(3)
+        F[0:3, 6] = h * phi
+        F[0:3, 7] = -h * s[0:3]
+        P = F @ cov @ F.T + np.diag([(q[0] * h) ** 2] * 3 + [q[1] ** 2 * h] * 3 + [q[2] ** 2 * h, q[3] ** 2 * h])
+        sv = s[0:3] + h * (s[6] * phi + s[3:6] - s[7] * s[0:3] - drag - [0.0, 0.0, g])
+        S = P[0:3, 0:3] + r * r * np.eye(3)
+        np.testing.assert_allclose(inverse3(S), np.linalg.inv(S), rtol=1e-12, atol=1e-12)
+        K = P[:, 0:3] @ np.linalg.inv(S)
+        want = s.copy()
+        want[0:3] = sv
+        want = want + K @ (v - sv)
+        Pn = P - K @ P[0:3, :]
+        s2, cov2 = s.copy(), cov.copy()
+        translation_filter_step(s2, cov2, phi, drag, v, h, g, q, r, lim)
+        np.testing.assert_allclose(s2, want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(cov2, 0.5 * (Pn + Pn.T), rtol=1e-10, atol=1e-12)
+        np.testing.assert_array_equal(cov2, cov2.T)
+
+
 # ------------------------------------------------------------------------ command history
 
 

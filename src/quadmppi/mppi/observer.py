@@ -103,6 +103,26 @@ class DisturbanceEstimate:
 
 
 @njit(cache=True)
+def inverse3(S):
+    """S⁻¹ of a 3×3 matrix by its adjugate (S symmetric positive definite here); a singular S
+    gives inf or NaN entries, which the observer's finiteness check then catches."""
+    c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
+    c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
+    c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
+    det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
+    r = 1.0 / det if det != 0.0 else math.inf
+    out = np.empty((3, 3))
+    out[0, 0], out[1, 0], out[2, 0] = c00 * r, c01 * r, c02 * r
+    out[0, 1] = (S[0, 2] * S[2, 1] - S[0, 1] * S[2, 2]) * r
+    out[0, 2] = (S[0, 1] * S[1, 2] - S[0, 2] * S[1, 1]) * r
+    out[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) * r
+    out[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) * r
+    out[2, 1] = (S[0, 1] * S[2, 0] - S[0, 0] * S[2, 1]) * r
+    out[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) * r
+    return out
+
+
+@njit(cache=True)
 def translation_filter_step(s, cov, phi, drag_accel, v_meas, h, gravity, q, r, lim):
     """One predict (over h) + update (with v_meas) of the translation EKF, in place.
 
@@ -116,31 +136,51 @@ def translation_filter_step(s, cov, phi, drag_accel, v_meas, h, gravity, q, r, l
     s[0] = v0 + h * (eta * phi[0] + s[3] - kap * v0 - drag_accel[0])
     s[1] = v1 + h * (eta * phi[1] + s[4] - kap * v1 - drag_accel[1])
     s[2] = v2 + h * (eta * phi[2] + s[5] - kap * v2 - drag_accel[2] - gravity)
-    F = np.eye(8)
+    # P = F cov Fᵀ + Q, F = I but for its rows 0–2: ∂v⁺/∂(v, d, η, κ) (plain loops: an 8×8
+    # product through BLAS and a 3×3 inverse through LAPACK cost more in calls than in flops)
+    F = np.zeros((3, 8))
     for i in range(3):
         F[i, i] = 1.0 - h * kap
         F[i, 3 + i] = h
         F[i, 6] = h * phi[i]
         F[i, 7] = -h * (v0, v1, v2)[i]
-    P = F @ cov @ F.T
+    T = cov.copy()  # F cov: rows 0–2 replaced
+    for i in range(3):
+        for j in range(8):
+            a = 0.0
+            for m in range(8):
+                a += F[i, m] * cov[m, j]
+            T[i, j] = a
+    P = T.copy()  # (F cov) Fᵀ: columns 0–2 replaced
+    for i in range(8):
+        for j in range(3):
+            a = 0.0
+            for m in range(8):
+                a += T[i, m] * F[j, m]
+            P[i, j] = a
     qa = (q[0] * h) ** 2
     for i in range(3):
         P[i, i] += qa
         P[3 + i, 3 + i] += q[1] * q[1] * h
     P[6, 6] += q[2] * q[2] * h
     P[7, 7] += q[3] * q[3] * h
-    # update with v̂: H = [I 0]
+    # update with v̂: H = [I 0], S = P[0:3, 0:3] + r² I, K = P[:, 0:3] S⁻¹
     S = P[0:3, 0:3].copy()
     for i in range(3):
         S[i, i] += r * r
-    Si = np.linalg.inv(S)
-    K = np.ascontiguousarray(P[:, 0:3]) @ Si
-    y = np.empty(3)
-    for i in range(3):
-        y[i] = v_meas[i] - s[i]
-    s += K @ y
-    P = P - K @ np.ascontiguousarray(P[0:3, :])
-    cov[:, :] = 0.5 * (P + P.T)
+    Si = inverse3(S)
+    K = np.empty((8, 3))
+    for i in range(8):
+        for j in range(3):
+            K[i, j] = P[i, 0] * Si[0, j] + P[i, 1] * Si[1, j] + P[i, 2] * Si[2, j]
+    y0, y1, y2 = v_meas[0] - s[0], v_meas[1] - s[1], v_meas[2] - s[2]
+    for i in range(8):
+        s[i] += K[i, 0] * y0 + K[i, 1] * y1 + K[i, 2] * y2
+    for i in range(8):  # cov = sym(P − K P[0:3, :])
+        for j in range(i, 8):
+            a = P[i, j] - (K[i, 0] * P[0, j] + K[i, 1] * P[1, j] + K[i, 2] * P[2, j])
+            b = P[j, i] - (K[j, 0] * P[0, i] + K[j, 1] * P[1, i] + K[j, 2] * P[2, i])
+            cov[i, j] = cov[j, i] = 0.5 * (a + b)
     for i in range(3, 6):
         s[i] = min(max(s[i], -lim[0]), lim[0])
     s[6] = min(max(s[6], lim[1]), lim[2])
