@@ -88,6 +88,18 @@ def test_noise_is_standard_normal_and_independent():
     np.testing.assert_array_equal(np.array(normals4(NORMALS, key, 0, 0, 15)), x[0])
 
 
+def test_iteration_key_is_the_uint64_hash_over_the_whole_seed_range():
+    """`iteration_key` hands the hash Python ints (int64 of the same bits beyond int64's range):
+    the keys are those of the hash on uint64 arguments, across the int64/uint64 boundary."""
+    from quadmppi.mppi.noise import _key
+
+    for seed in (0, 1, 12345, 2**63 - 1, 2**63, 2**64 - 1):
+        for it in (0, 1, 2**31, 2**63 + 3):
+            assert iteration_key(seed, it) == np.uint64(_key(np.uint64(seed), np.uint64(it))), (seed, it)
+            assert isinstance(iteration_key(seed, it), np.uint64)
+    assert iteration_key(0, 1) != iteration_key(0, 2) != iteration_key(1, 2)
+
+
 def test_normal_table_is_standard():
     assert len(NORMALS) == 1 << 16
     assert NORMALS.mean() == pytest.approx(0.0, abs=1e-15)

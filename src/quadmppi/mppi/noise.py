@@ -56,8 +56,11 @@ def _key(seed, iteration):
 
 
 def iteration_key(seed: int, iteration: int) -> np.uint64:
-    """The key of one controller iteration: a hash of (seed, iteration), wrapping uint64 arithmetic."""
-    return np.uint64(_key(np.uint64(seed), np.uint64(iteration)))
+    """The key of one controller iteration: a hash of (seed, iteration), wrapping uint64 arithmetic.
+    (Python ints in int64's range go in as they are: a NumPy scalar argument costs a microsecond
+    a call; one beyond it, as the int64 of the same bits.)"""
+    s, i = int(seed), int(iteration)
+    return np.uint64(_key(s - (1 << 64) if s >= 1 << 63 else s, i - (1 << 64) if i >= 1 << 63 else i))
 
 
 @_jit

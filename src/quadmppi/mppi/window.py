@@ -99,8 +99,9 @@ class ReferenceWindow:
         if self._stretch is None or self._key[0] is not trajectory or self._key[1] != mass:
             return None
         n = times.shape[0]
-        q0 = (times[0] - self._t0) / self.h
-        qs = (times[-1] - times[0]) / (self.h * (n - 1)) if n > 1 else 1.0  # the stride, in grid points
+        a, b = float(times[0]), float(times[-1])  # (Python floats: NumPy scalars' arithmetic is slower)
+        q0 = (a - self._t0) / self.h
+        qs = (b - a) / (self.h * (n - 1)) if n > 1 else 1.0  # the stride, in grid points
         m0, step = round(q0), round(qs)
         if abs(q0 - m0) > 1e-6 or abs(qs - step) * (n - 1) > 1e-6 or m0 < 0 or step < 1:
             return None
