@@ -52,7 +52,8 @@ class MPPIController:
     2. re-sample the nominal at the new prediction times t + j·dt by linear interpolation
        (Sec. IV-B), and read the reference there (from a sampled stretch: `mppi/window.py`);
     3. roll out K perturbed sequences through the rollout model, in `config.precision`, and
-       weight them (eq. 4);
+       weight them (eq. 4): at a fixed λ inside the kernel's blocks, which also sum eq. 5's
+       Σ ω δu (`kernels.rollout_costs`); with an adaptive λ (or on CUDA) afterwards;
     4. update the nominal (eq. 5) and return its first input made feasible (eqs. 13–15) and
        limited to the vehicle's thrust and rate limits.
     `MPPIConfig(disturbance_observer=False, delay_compensation=False)` leaves out stage 1.
