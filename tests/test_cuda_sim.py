@@ -44,10 +44,11 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
-def _case(scene_name, K, N, pos, vel, seed):
+def _case(scene_name, K, N, pos, vel, seed, quat_metric="approx"):
     """Inputs of one kernel call, built from a controller's own packed arrays (with a scene: its
     distance field, and two guide blocks of 4 rollouts around perturbed copies of the nominal)."""
-    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, guide_rollouts=4, global_guide=False, precision="float64")
+    cfg = MPPIConfig(K=K, N=N, sigma=SIGMA, guide_rollouts=4, global_guide=False, precision="float64",
+                     quat_metric=quat_metric)
     scene = qm.scenes.get(scene_name) if scene_name else None
     ctrl = MPPIController(qm.VehicleParams.paper_sim(), cfg, scene=scene)
     rng = np.random.default_rng(seed)
@@ -91,7 +92,9 @@ CASES = {
     "case_pillar": ("pillar", 32, 5, (-1.6, 1.13, 3.0), (6.0, 0.0, 0.0)),  # cylinder
     "case_walls": ("line_walls", 16, 4, (-2.3, 2.0, 6.38), (6.0, 0.0, 0.0)),  # boxes: skims a wall's top
     "case_voxels": ("voxel_demo", 16, 4, (4.5, 0.0, 4.18), (6.0, 0.0, 0.0)),  # occupancy grid: over the block
+    "case_angle": (None, 32, 5, (0.0, 0.0, 2.0), (-2.0, 3.0, 0.5)),  # eq. 19's metric (the kernel's other lane loop)
 }
+METRIC = {"case_angle": "angle"}  # the quaternion metric where not eq. 21's
 CTRL = dict(scene="pillar", trajectory="pillar_line", t0=2.35, y=1.15, steps=3, K=32, N=5, guide_rollouts=4)
 
 
@@ -123,7 +126,7 @@ def simulated(tmp_path_factory):
     """(CPU results, simulator results) for every case and the controller run."""
     inp, cpu = {}, {}
     for name, (scene, K, N, pos, vel) in CASES.items():
-        c, r = _case(scene, K, N, pos, vel, seed=len(name))
+        c, r = _case(scene, K, N, pos, vel, seed=len(name), quat_metric=METRIC.get(name, "approx"))
         inp.update({f"{name}/{k}": v for k, v in c.items()})
         cpu[name] = r
     ci, cr = _controller_case()
@@ -157,7 +160,11 @@ def test_cuda_kernel_equals_cpu_kernel(simulated, name):
     # eq. 5 sums in another (fixed) order on the device: equal up to rounding.
     np.testing.assert_allclose(sim[f"{name}/delta"], c["delta"], rtol=w_rtol, atol=1e-14)
     assert float(sim[f"{name}/ess"]) == pytest.approx(c["ess"], rel=w_rtol)
-    if name != "case_free":  # the obstacle cases do exercise the collision term both ways
+    if name in METRIC:  # the other metric does change the costs (its lane loop is the one run)
+        scene, K, N, pos, vel = CASES[name]
+        approx = _case(scene, K, N, pos, vel, seed=len(name))[1]["costs"]
+        assert np.max(np.abs(approx - c["costs"]) / c["costs"]) > 1e-6
+    if CASES[name][0] is not None:  # the obstacle cases do exercise the collision term both ways
         scene = CASES[name][0]
         collided = c["costs"] >= MPPIConfig().c_obs
         assert 0 < collided.sum() < len(collided), (scene, collided.sum())

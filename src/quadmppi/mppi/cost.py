@@ -49,6 +49,13 @@ def quat_distance(qw, qx, qy, qz, rw, rx, ry, rz, metric):
 @_jit
 def tracking_cost(C, x, r):
     """ρ_ref of eq. 18 between the state tuple x and the reference state r (13 entries)."""
+    return tracking_cost_metric(C, x, r, int(C[C_METRIC]))
+
+
+@_jit
+def tracking_cost_metric(C, x, r, metric):
+    """`tracking_cost` with the quaternion metric given (0: eq. 21, 1: eq. 19). The CPU kernel
+    passes it as a constant, so that its lane loop holds no acos where eq. 21 is used."""
     ex = x[0] - r[0]
     ey = x[1] - r[1]
     ez = x[2] - r[2]
@@ -58,7 +65,7 @@ def tracking_cost(C, x, r):
     wx = x[10] - r[10]
     wy = x[11] - r[11]
     wz = x[12] - r[12]
-    dq = quat_distance(x[3], x[4], x[5], x[6], r[3], r[4], r[5], r[6], int(C[C_METRIC]))
+    dq = quat_distance(x[3], x[4], x[5], x[6], r[3], r[4], r[5], r[6], metric)
     return (
         C[C_P] * (ex * ex + ey * ey + ez * ez)
         + C[C_V] * (vx * vx + vy * vy + vz * vz)

@@ -14,8 +14,8 @@ from ..world.field import (FM_ERR, FM_RADIUS, field_box_bound, field_sd_clamped,
                            field_segment_sampled, sample_spacing)
 from ..world.moving import Q_C0, Q_C1, Q_GROW, Q_HALF, Q_KIND, Q_RADIUS, QCOLS, chord_apart, pair_hit, shape_sd
 from .guides import rollout_shift
-from .cost import (C_BROAD, C_CLEAR, C_EXACT, C_MARGIN, C_SIZE, C_SPACING, end_clearance, has_obstacles, input_cost,
-                   obstacle_cost, obstacle_sum, obstacle_terms, tracking_cost)
+from .cost import (C_BROAD, C_CLEAR, C_EXACT, C_MARGIN, C_METRIC, C_SIZE, C_SPACING, end_clearance, has_obstacles,
+                   input_cost, obstacle_cost, obstacle_sum, obstacle_terms, tracking_cost, tracking_cost_metric)
 from .noise import normals4
 
 # LLVM may fuse multiply-adds, reassociate and use fast reciprocals/approximations in the
@@ -135,6 +135,31 @@ def moving_lanes(Qa, na, r_body, graded, W, G, H, M, n):
 
 
 @njit(cache=True, inline="always")
+def lane_step(P, C, W, D, i, j, m, o, sd, lo, hi, b, r, dt, metric):
+    """Step j of lane i in `rollout_costs`'s lane loop (the state in W[:, i], the noise in D[j, :, i]):
+    u = clip(m + σ n, lo, hi), D ← u − o (the nominal), made feasible (eqs. 8–15), one RK4 step,
+    and the tracking (eq. 18, quaternion metric `metric`) and input costs added to W[R_COST, i]."""
+    u0 = _clip(m[0] + sd[0] * D[j, 0, i], lo[0], hi[0])
+    u1 = _clip(m[1] + sd[1] * D[j, 1, i], lo[1], hi[1])
+    u2 = _clip(m[2] + sd[2] * D[j, 2, i], lo[2], hi[2])
+    u3 = _clip(m[3] + sd[3] * D[j, 3, i], lo[3], hi[3])
+    D[j, 0, i] = u0 - o[0]
+    D[j, 1, i] = u1 - o[1]
+    D[j, 2, i] = u2 - o[2]
+    D[j, 3, i] = u3 - o[3]
+    x = (W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i], W[7, i], W[8, i], W[9, i],
+         W[10, i], W[11, i], W[12, i])
+    W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = x[0], x[1], x[2]
+    fe = feasible_input(P, x[10], x[11], x[12], u0, u1, u2, u3, dt)
+    y = rk4_step(P, x, fe[0], fe[1], fe[2], fe[3], dt)
+    W[R_COST, i] += tracking_cost_metric(C, y, r, metric) + input_cost(
+        C, u0, u1, u2, u3, b, W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i])
+    W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
+    W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
+    W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
+
+
+@njit(cache=True, inline="always")
 def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
     """‖u − m‖² in units of σ: Σ_i ((u_i − m_i)/σ_i)² (terms with σ_i = 0 left out)."""
     s = 0.0
@@ -199,9 +224,10 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     G1 = means.shape[0]
     Pt = to_fixed_tuple(P, P_SIZE)
     Ct = to_fixed_tuple(C, C_SIZE)
-    s0, s1, s2, s3 = std[0], std[1], std[2], std[3]
-    l0, l1, l2, l3 = lo[0], lo[1], lo[2], lo[3]
-    h0, h1, h2, h3 = hi[0], hi[1], hi[2], hi[3]
+    sd = (std[0], std[1], std[2], std[3])
+    lo4 = (lo[0], lo[1], lo[2], lo[3])
+    hi4 = (hi[0], hi[1], hi[2], hi[3])
+    metric = int(C[C_METRIC])
     obstacles = has_obstacles(S, Q)
     # `cost.end_clearance`'s test, made once here rather than in every lane's call
     use_field = C[C_EXACT] == 0.0 and obstacle_count(S) > 0
@@ -260,29 +286,18 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
             for j in range(N):
                 D[j, 0, i0], D[j, 1, i0], D[j, 2, i0], D[j, 3, i0] = ZERO, ZERO, ZERO, ZERO
         for j in range(N):
-            m0, m1, m2, m3 = means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3]
-            o0, o1, o2, o3 = means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3]
+            mj = (means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3])
+            oj = (means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3])
             bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
             rj = to_fixed_tuple(ref[j + 1], 13)
-            for i in range(n):
-                u0 = _clip(m0 + s0 * D[j, 0, i], l0, h0)
-                u1 = _clip(m1 + s1 * D[j, 1, i], l1, h1)
-                u2 = _clip(m2 + s2 * D[j, 2, i], l2, h2)
-                u3 = _clip(m3 + s3 * D[j, 3, i], l3, h3)
-                D[j, 0, i] = u0 - o0
-                D[j, 1, i] = u1 - o1
-                D[j, 2, i] = u2 - o2
-                D[j, 3, i] = u3 - o3
-                x = (W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i], W[7, i], W[8, i], W[9, i],
-                     W[10, i], W[11, i], W[12, i])
-                W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = x[0], x[1], x[2]
-                fe = feasible_input(Pt, x[10], x[11], x[12], u0, u1, u2, u3, dt)
-                y = rk4_step(Pt, x, fe[0], fe[1], fe[2], fe[3], dt)
-                W[R_COST, i] += tracking_cost(Ct, y, rj) + input_cost(
-                    Ct, u0, u1, u2, u3, bj, W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i])
-                W[0, i], W[1, i], W[2, i], W[3, i], W[4, i], W[5, i], W[6, i] = y[0], y[1], y[2], y[3], y[4], y[5], y[6]
-                W[7, i], W[8, i], W[9, i], W[10, i], W[11, i], W[12, i] = y[7], y[8], y[9], y[10], y[11], y[12]
-                W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u0, u1, u2, u3
+            # the metric as a constant in each loop: a branch on it inside one loop kept eq. 19's
+            # acos in the vectorised loop (called on every lane, then discarded: 20 % at K = 8192)
+            if metric == 0:
+                for i in range(n):
+                    lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 0)
+            else:
+                for i in range(n):
+                    lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 1)
             if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
                 # the box of the block's motions over this step; fin is NaN if a lane is not finite
                 lx = ly = lz = math.inf
