@@ -29,6 +29,7 @@ from ..world.moving import QCOLS, empty_moving, moving_chords
 
 
 WINDOW_AHEAD = 100  # control periods a reference window reaches beyond the horizon (mppi/window.py)
+KERNEL_INPUTS = 17  # `rollout_costs`'s arguments before its outputs (noise, costs, maha, …)
 WINDOW_GROWTH = 16  # and at most this many times as far, while one trajectory is flown
 
 
@@ -283,9 +284,9 @@ class MPPIController:
         pure function of those (`mppi/noise.py`), so these are exactly the rollouts weighted."""
         if self._cuda is not None:
             self._cuda.noise(self._noise)
-        elif self._last_args is not None and self._last_args[17] is self._kernel.no_noise:
+        elif self._last_args is not None and self._last_args[KERNEL_INPUTS] is self._kernel.no_noise:
             c = self.config
-            rollout_costs(*self._last_args[:17], self._noise, np.empty(c.K), np.empty_like(self._maha), 0.0, self._la,
+            rollout_costs(*self._last_args[:KERNEL_INPUTS], self._noise, np.empty(c.K), np.empty_like(self._maha), 0.0, self._la,
                           np.empty((c.N, 4)))
         return self._noise
 

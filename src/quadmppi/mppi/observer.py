@@ -123,6 +123,20 @@ def inverse3(S):
 
 
 @njit(cache=True)
+def rows_replaced(F, A):
+    """F̄ A for the 8×8 F̄ that is the identity but for its rows 0–2, F (3, 8): A with those rows
+    replaced by F A."""
+    out = A.copy()
+    for i in range(3):
+        for j in range(8):
+            a = 0.0
+            for m in range(8):
+                a += F[i, m] * A[m, j]
+            out[i, j] = a
+    return out
+
+
+@njit(cache=True)
 def translation_filter_step(s, cov, phi, drag_accel, v_meas, h, gravity, q, r, lim):
     """One predict (over h) + update (with v_meas) of the translation EKF, in place.
 
@@ -144,20 +158,8 @@ def translation_filter_step(s, cov, phi, drag_accel, v_meas, h, gravity, q, r, l
         F[i, 3 + i] = h
         F[i, 6] = h * phi[i]
         F[i, 7] = -h * (v0, v1, v2)[i]
-    T = cov.copy()  # F cov: rows 0–2 replaced
-    for i in range(3):
-        for j in range(8):
-            a = 0.0
-            for m in range(8):
-                a += F[i, m] * cov[m, j]
-            T[i, j] = a
-    P = T.copy()  # (F cov) Fᵀ: columns 0–2 replaced
-    for i in range(8):
-        for j in range(3):
-            a = 0.0
-            for m in range(8):
-                a += T[i, m] * F[j, m]
-            P[i, j] = a
+    # cov is symmetric (kept so below), so F cov Fᵀ = F (F cov)ᵀ: one product, twice
+    P = rows_replaced(F, rows_replaced(F, cov).T)
     qa = (q[0] * h) ** 2
     for i in range(3):
         P[i, i] += qa
