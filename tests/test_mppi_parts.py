@@ -100,6 +100,20 @@ def test_iteration_key_is_the_uint64_hash_over_the_whole_seed_range():
     assert iteration_key(0, 1) != iteration_key(0, 2) != iteration_key(1, 2)
 
 
+def test_a_table_of_keys_is_the_keys_one_by_one():
+    """`iteration_keys` (the controller's table, `MPPIController._key`) across the uint64 wrap
+    and the int64/uint64 boundary; the controller's keys are these, across its table's ends."""
+    import quadmppi as qm
+    from quadmppi.mppi.noise import iteration_keys
+
+    for seed, first in ((0, 0), (7, 2**63 - 2), (2**64 - 1, 2**64 - 3)):
+        keys = iteration_keys(seed, first, 6)
+        assert keys.dtype == np.uint64
+        assert [int(k) for k in keys] == [int(iteration_key(seed, (first + i) % 2**64)) for i in range(6)]
+    ctrl = qm.MPPIController(config=MPPIConfig(K=64, seed=3))
+    assert [ctrl._key(i) for i in (0, 255, 256, 3, 1000)] == [iteration_key(3, i) for i in (0, 255, 256, 3, 1000)]
+
+
 def test_normal_table_is_standard():
     assert len(NORMALS) == 1 << 16
     assert NORMALS.mean() == pytest.approx(0.0, abs=1e-15)
@@ -161,3 +175,52 @@ def test_non_finite_rollouts_get_no_weight_and_all_of_them_still_give_finite_wei
     costs[5] = 3.0
     weighted_update(costs, noise, 100.0, w, delta)
     assert w[5] == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_iteration_inputs_are_the_reference_inputs_the_resampled_nominal_and_their_casts(dtype):
+    """`iteration_inputs` (one call before the rollouts) gives what its three parts give."""
+    from quadmppi.model.dynamics import P_ETA, P_SIZE
+    from quadmppi.mppi.controller import iteration_inputs, reference_inputs, resample_nominal
+
+    rng = np.random.default_rng(5)
+    N = 15
+    thrust, ref, old = rng.uniform(5, 15, N + 1), rng.normal(size=(N + 1, 13)), rng.normal(size=(N, 4))
+    hover, P, x0, u_prev = rng.normal(size=4), rng.normal(size=P_SIZE), rng.normal(size=13), rng.normal(size=4)
+    means = rng.normal(size=(3, N, 4))
+    for kind in range(3):
+        for tail in (False, True):
+            want_u, want_base, want_nom = np.zeros((N, 4)), np.zeros((N, 4)), np.zeros((N, 4))
+            reference_inputs(thrust, ref, P[P_ETA], kind, hover, want_u, want_base)
+            resample_nominal(old, 1.3, want_u, tail, want_nom)
+            want_means = means.copy()
+            want_means[0] = want_nom
+            ref_u, base, nom, m = np.zeros((N, 4)), np.zeros((N, 4)), np.zeros((N, 4)), means.copy()
+            outs = tuple(np.zeros(a.shape, dtype) for a in (P, x0, means, base, u_prev, ref))
+            iteration_inputs(thrust, ref, kind, hover, old, 1.3, tail, ref_u, base, nom, m, x0, u_prev, P, True, *outs)
+            for got, want in ((ref_u, want_u), (base, want_base), (nom, want_nom), (m, want_means)):
+                np.testing.assert_array_equal(got, want)
+            for got, want in zip(outs, (P, x0, want_means, want_base, u_prev, ref)):
+                np.testing.assert_array_equal(got, want.astype(dtype))
+
+
+def test_finish_iteration_says_which_result_is_not_finite():
+    import quadmppi as qm
+    from quadmppi.mppi.controller import COMMAND_NOT_FINITE, UPDATE_NOT_FINITE, finish_iteration, limited_command
+
+    v = qm.VehicleParams.paper_sim()
+    P, lo = v.as_array(), np.array([v.thrust_min, -v.omega_xy_max, -v.omega_xy_max, -v.omega_z_max])
+    hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
+    x = np.zeros(13)
+    x[3] = 1.0
+    nominal, delta, out = np.tile([v.hover_thrust, 0.0, 0.0, 0.0], (15, 1)), np.full((15, 4), 0.1), np.empty(4)
+    assert finish_iteration(nominal, delta, lo, hi, P, x, 0.05, out) == 0
+    want = np.empty(4)
+    assert limited_command(P, x, nominal[0], 0.05, lo, hi, want)
+    np.testing.assert_array_equal(out, want)
+    assert np.all(out >= lo) and np.all(out <= hi)
+    delta[3, 2] = np.nan
+    assert finish_iteration(nominal, delta, lo, hi, P, x, 0.05, out) == UPDATE_NOT_FINITE
+    x[10] = np.inf  # the rates the command is made feasible at
+    nominal[:] = [v.hover_thrust, 0.0, 0.0, 0.0]
+    assert finish_iteration(nominal, np.zeros((15, 4)), lo, hi, P, x, 0.05, out) == COMMAND_NOT_FINITE

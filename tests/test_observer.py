@@ -272,3 +272,43 @@ def test_commands_stay_finite_and_in_limits_under_every_fault():
         assert not log.diverged
         assert np.all(np.isfinite(log.command))
         assert np.all(log.command >= lo - 1e-9) and np.all(log.command <= hi + 1e-9)
+
+
+def test_advance_leaves_the_filters_and_the_model_as_update_then_write():
+    """The controller's one compiled call per period (`advance`) is `update` followed by
+    `write`, bit for bit, repeated times (no update) included."""
+    rng = np.random.default_rng(3)
+    a, b = (DisturbanceObserver(VEH, ObserverParams(), dt=0.05, command_delay=0.02) for _ in range(2))
+    hist = CommandHistory(HOVER)
+    x = level()
+    a.reset(x, 0.0)
+    b.reset(x, 0.0)
+    Pa, Pb = VEH.as_array(), VEH.as_array()
+    t = 0.0
+    for k in range(1, 120):
+        hist.push(k * 0.01, HOVER * rng.uniform(0.5, 1.5) + np.r_[0.0, rng.normal(0, 1, 3)])
+        x = level()
+        x[7:10], x[10:13] = rng.normal(0, 2, 3), rng.normal(0, 1, 3)
+        t = t if k % 10 == 0 else k * 0.01 - 0.004  # every tenth period the same time again
+        b.update(t, x, hist)
+        ok = b.write(Pb)
+        assert a.advance(t, x, hist, Pa) == ok
+        np.testing.assert_array_equal(Pa, Pb)
+        for name in ("_s", "_cov", "_r", "_rcov", "_lag", "_ez"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a._t == b._t and np.any(Pa != VEH.as_array())
+
+
+def test_history_predict_is_predict_forward_through_its_segments():
+    rng = np.random.default_rng(4)
+    hist = CommandHistory(HOVER)
+    for k in range(6):
+        hist.push(k * 0.01, HOVER + np.r_[rng.normal(0, 1), rng.normal(0, 2, 3)])
+    x = level()
+    x[7:13] = rng.normal(0, 1, 6)
+    P = VEH.as_array()
+    out = np.empty(13)
+    assert hist.predict(P, x, 0.035, 0.08, 0.03, 0.05, out)
+    np.testing.assert_array_equal(out, predict_forward(P, x, *hist.segments(0.035, 0.08, 0.03), 0.05))
+    x[7] = 1e308  # a state the model cannot fly forward: said so
+    assert not hist.predict(P, x, 0.035, 0.08, 0.03, 0.05, out)

@@ -20,8 +20,8 @@ from .config import INPUT_COSTS, MPPIConfig
 from .cost import C_SPACING, pack_cost
 from .guides import guide_sequences, mixture_shift, policy_codes
 from .kernels import adapt_temperature, apply_update, rollout_costs, softmin_weights, weighted_sum
-from .noise import NORMALS, NORMALS32, iteration_key
-from .observer import CommandHistory, DisturbanceEstimate, DisturbanceObserver, predict_forward
+from .noise import NORMALS, NORMALS32, iteration_keys
+from .observer import ADVANCE_FAILED, PREDICTED, CommandHistory, DisturbanceEstimate, DisturbanceObserver
 from .window import ReferenceWindow
 from ..world.collision import empty_packed
 from ..world.field import DistanceField, empty_field, sample_spacing
@@ -31,6 +31,8 @@ from ..world.moving import QCOLS, empty_moving, moving_chords
 WINDOW_AHEAD = 100  # control periods a reference window reaches beyond the horizon (mppi/window.py)
 KERNEL_INPUTS = 17  # `rollout_costs`'s arguments before its outputs (noise, costs, maha, …)
 WINDOW_GROWTH = 16  # and at most this many times as far, while one trajectory is flown
+KEYS_AHEAD = 256  # noise keys made at once (`MPPIController._key`: a table read instead of a hash call)
+PLAIN_COLUMNS = ("state", "thrust", "body_rates")  # the reference's columns the rollouts read (+ a, yaw: guides)
 
 
 @dataclass(frozen=True)
@@ -138,6 +140,8 @@ class MPPIController:
         self._hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
         self._hover = np.array([v.hover_thrust, 0.0, 0.0, 0.0])
         self._offsets = np.arange(c.N + 1) * c.dt
+        self._base_kind = INPUT_COSTS.index(c.input_cost)  # (`reference_inputs`)
+        self._tail_reference = c.tail == "reference"
         # the reference windows of what the cost tracks, the reference and its repair (guides), where
         # the horizon's times fall on the control periods' grid (dt a whole number of periods)
         per = c.dt / c.control_period
@@ -170,6 +174,7 @@ class MPPIController:
         self.last_missed = False  # the last step overran `config.deadline` (it returned `planned`)
         self.deadline_misses = 0  # steps that did, since the last `reset`
         self._hold: _Hover | None = None  # the hold flown while the reference gives NaN/inf (safe_mode)
+        self._keys, self._keys_first = np.zeros(0, np.uint64), 0  # the noise keys of the coming iterations (`_key`)
         self.last_inputs: tuple[np.ndarray, np.ndarray] | None = None
         self._last_args: tuple | None = None  # the last kernel call's arguments (`last_noise`)
         self.state = self._initial_state(0.0)
@@ -228,23 +233,27 @@ class MPPIController:
         (`_references`); the command, with `status` or a worse one."""
         c = self.config
         ref, orig, guide = refs
-        reference_inputs(ref.thrust, ref.state, self._P[P_ETA], INPUT_COSTS.index(c.input_cost), self._hover,
-                         self._ref_u, self._base)
-        nominal = self._resample(self.state, t_plan, self._ref_u)
-        key = iteration_key(c.seed, self.state.iteration)
+        s = self.state
+        key = self._key(s.iteration)
         if self._Q.shape[1]:
             moving_chords(self._M, t_plan, c.dt, c.N, self._Q)
         means = self._means
-        means[0] = nominal
         if self._policies.shape[0]:
             guide_sequences(self._P, x, self._policies, orig.state, orig.a, orig.yaw, guide.state, guide.a,
                             self._lo, self._hi, c.dt, means[1:])
+        # the reference's inputs and the input cost's base, the nominal re-sampled at t_plan
+        # (Sec. IV-B) into means[0], and what the kernel reads cast to its precision: one call
+        nominal = np.empty_like(s.nominal)
+        kn = self._kernel
+        ref_x = np.ascontiguousarray(ref.state)
+        iteration_inputs(ref.thrust, ref_x, self._base_kind, self._hover, s.nominal, (t_plan - s.t) / c.dt,
+                         self._tail_reference, self._ref_u, self._base, nominal, means, x, s.u_prev, self._P, kn.cast,
+                         *kn.buffers)
         if self._cuda is not None:
-            self._cuda.rollouts(x, nominal, self._base, self.state.u_prev, ref.state, key, self._costs, self._P,
+            self._cuda.rollouts(x, nominal, self._base, s.u_prev, ref_x, key, self._costs, self._P,
                                 means=means, Q=self._Q, maha=self._maha)
         else:
-            kn = self._kernel
-            P, x0, m, base, u_prev, ref_x = kn.inputs(self._P, x, means, self._base, self.state.u_prev, ref.state)
+            P, x0, m, base, u_prev, ref_x = kn.read(self._P, x, means, self._base, s.u_prev, ref_x)
             # eqs. 4–5 fused into the kernel's blocks at a fixed λ, without storing the noise; an
             # adaptive λ weights afterwards, from the noise
             lam, noise = (0.0, self._noise) if c.adaptive_lambda else (self._lam, kn.no_noise)
@@ -262,7 +271,9 @@ class MPPIController:
         self.last_lambda = self._lam
         self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
         late = c.deadline is not None and time.perf_counter() - started > c.deadline
-        if not apply_update(nominal, self._delta, self._lo, self._hi):  # a non-finite update is dropped: the last plan flies
+        out = np.empty(4)
+        done = finish_iteration(nominal, self._delta, self._lo, self._hi, self._P, x, c.dt, out)
+        if done == UPDATE_NOT_FINITE:  # a non-finite update is dropped: the last plan flies
             return self.planned(t, estimate).with_status(worse(status, FALLBACK, DEADLINE if late else OK))
         if late:
             # The command was due at the deadline, before this result: the previous nominal advanced
@@ -272,10 +283,12 @@ class MPPIController:
             self.last_missed = True
             self.deadline_misses += 1
             cmd = self.planned(t, estimate)
-            self.state = MPPIState(nominal, t_plan, self._plan_input(self.state, t), self.state.iteration + 1)
+            self.state = MPPIState(nominal, t_plan, self._plan_input(s, t), s.iteration + 1)
             return cmd.with_status(worse(cmd.status, status))
-        self.state = MPPIState(nominal, t_plan, nominal[0].copy(), self.state.iteration + 1)
-        return self._output(x, nominal[0], status)
+        self.state = MPPIState(nominal, t_plan, nominal[0].copy(), s.iteration + 1)
+        if done == COMMAND_NOT_FINITE:
+            return self._safe_command(worse(status, FALLBACK))
+        return Command(float(out[0]), out[1:], status)  # `_output(x, nominal[0], status)`, computed above
 
     def last_noise(self) -> np.ndarray:
         """The noise δu^k (K, N, 4) of the last iteration's rollouts, relative to its nominal
@@ -361,6 +374,9 @@ class MPPIController:
         """(ref, orig, guide): the samples at `times` of what the tracking cost follows, of the
         reference and of its repair (the guides'; None without guides), checked finite. None in
         `safe_mode` when one is not (or the trajectory raises); without it, the ValueError."""
+        if self._guide is None and self._policies.shape[0] == 0:  # free flight: the trajectory, its state and thrust
+            ref = self._sampled(0, trajectory, times, PLAIN_COLUMNS)
+            return None if ref is None else (ref, None, None)
         c, safe = self.config, self.safe_mode
         try:
             repaired = self._tracked(trajectory, t)
@@ -370,7 +386,7 @@ class MPPIController:
                 return None
             raise
         guides = self._policies.shape[0] > 0  # the guides also read a and yaw
-        cols = ("state", "thrust", "body_rates") + (("a", "yaw") if guides else ())
+        cols = PLAIN_COLUMNS + (("a", "yaw") if guides else ())
         ref = self._sampled(0, tracked, times, cols)
         if ref is None or not guides:
             return None if ref is None else (ref, None, None)
@@ -391,6 +407,14 @@ class MPPIController:
         if t is not None:
             self._history.push_command(float(t), cmd)
         return cmd
+
+    def _key(self, iteration: int) -> np.uint64:
+        """`noise.iteration_key(seed, iteration)`, from a table of KEYS_AHEAD keys made at once."""
+        i = iteration - self._keys_first
+        if not 0 <= i < self._keys.shape[0]:
+            self._keys_first, i = iteration, 0
+            self._keys = iteration_keys(self.config.seed, iteration, KEYS_AHEAD)
+        return self._keys[i]
 
     def _plan_input(self, s: MPPIState, t: float) -> np.ndarray:
         """u_nom of plan s at t + lead, linearly interpolated (held beyond its end)."""
@@ -469,26 +493,33 @@ class MPPIController:
         wrench) flies x through the commands that act in between (`predict_forward`)."""
         c = self.config
         t_est = t - c.estimate_delay
-        if self._observer is not None:
-            self._observe(t_est, x)
         if not c.delay_compensation or c.command_delay + c.estimate_delay <= 0.0:
+            if self._observer is not None:
+                self._observe(t_est, x)
             return x, t + self._lead
-        cmds, durs = self._history.segments(t_est, t + c.command_delay, c.command_delay)
-        predicted = predict_forward(self._P, x, cmds, durs, c.dt)
+        t_end = t + c.command_delay
+        predicted = np.empty(13)
+        if self._observer is not None:
+            ok = self._observe(t_est, x, t_end, predicted)
+        else:
+            ok = self._history.predict(self._P, x, t_est, t_end, c.command_delay, c.dt, predicted)
         # a wild state the model cannot fly forward (overflow) is planned from as it is
-        return (predicted if np.all(np.isfinite(predicted)) else x), t + c.command_delay
+        return (predicted if ok else x), t_end
 
-    def _observe(self, t_est: float, x: np.ndarray) -> None:
-        """Fold x into the disturbance observer and its estimates into the rollout model. A state
-        it cannot fold in (a wild one: its filter overflows) restarts it at x, neutral estimates."""
+    def _observe(self, t_est: float, x: np.ndarray, t_end: float | None = None, out: np.ndarray | None = None) -> bool:
+        """Fold x into the disturbance observer and its estimates into the rollout model; with
+        t_end, also predict x forward to t_end into out (`_start_state`): whether that is finite. A
+        state it cannot fold in (a wild one: its filter overflows) restarts it at x, neutral estimates."""
         try:
-            self._observer.update(t_est, x, self._history)
-            ok = self._observer.write(self._P)
+            done = self._observer.advance(t_est, x, self._history, self._P, t_end, out)
         except (np.linalg.LinAlgError, ArithmeticError):
-            ok = False
-        if not ok:
-            self._observer.reset(x, t_est)
-            self._observer.write(self._P)
+            done = ADVANCE_FAILED
+        if done != ADVANCE_FAILED:
+            return done == PREDICTED
+        self._observer.reset(x, t_est)
+        self._observer.write(self._P)
+        c = self.config
+        return t_end is not None and self._history.predict(self._P, x, t_est, t_end, c.command_delay, c.dt, out)
 
     @staticmethod
     def _level() -> np.ndarray:
@@ -504,7 +535,7 @@ class MPPIController:
         """Linear interpolation of the nominal at t + j dt (Sec. IV-B), not a shift by one step
         (`resample_nominal`)."""
         out = np.empty_like(s.nominal)
-        resample_nominal(s.nominal, (t - s.t) / self.config.dt, ref_u, self.config.tail == "reference", out)
+        resample_nominal(s.nominal, (t - s.t) / self.config.dt, ref_u, self._tail_reference, out)
         return out
 
     def _output(self, x: np.ndarray, u: np.ndarray, status: str = OK) -> Command:
@@ -565,6 +596,33 @@ def limited_command(P, x, u, dt, lo, hi, out):
     return math.isfinite(fe[0]) and math.isfinite(fe[4]) and math.isfinite(fe[5]) and math.isfinite(fe[6])
 
 
+UPDATE_NOT_FINITE, COMMAND_NOT_FINITE = 1, 2  # `finish_iteration`'s results (0: both finite)
+
+
+@njit(cache=True)
+def finish_iteration(nominal, delta, lo, hi, P, x, dt, out):
+    """`apply_update(nominal, delta, lo, hi)`, then the new nominal's first input made feasible
+    at x and limited into out (`limited_command`): 0, or UPDATE_NOT_FINITE (nominal is not to
+    be used), or COMMAND_NOT_FINITE (out is not)."""
+    if not apply_update(nominal, delta, lo, hi):
+        return UPDATE_NOT_FINITE
+    return 0 if limited_command(P, x, nominal[0], dt, lo, hi, out) else COMMAND_NOT_FINITE
+
+
+@njit(cache=True)
+def iteration_inputs(thrust, ref_state, base_kind, hover, old, shift, tail_reference, ref_u, base, nominal, means, x0,
+                     u_prev, P, cast, P_out, x0_out, means_out, base_out, u_prev_out, ref_out):
+    """An iteration's inputs before the rollouts, in one call: `reference_inputs` (ref_u, base;
+    the thrust scale from the model P), `resample_nominal` of `old` into nominal and means[0], and
+    with `cast` what the kernel reads copied into its precision's arrays (`copy_inputs`;
+    `_KernelInputs.buffers`)."""
+    reference_inputs(thrust, ref_state, P[P_ETA], base_kind, hover, ref_u, base)
+    resample_nominal(old, shift, ref_u, tail_reference, nominal)
+    means[0] = nominal
+    if cast:
+        copy_inputs(P, x0, means, base, u_prev, ref_state, P_out, x0_out, means_out, base_out, u_prev_out, ref_out)
+
+
 @njit(cache=True)
 def reference_inputs(thrust, ref_state, eta, base_kind, hover, ref_u, base):
     """The reference's inputs over the horizon, ref_u[j] = [thrust_j / η, ω_ref,j] (j < N: the
@@ -613,20 +671,21 @@ class _KernelInputs:
         self.P, self.x0, self.u_prev, self.means, self.base, self.ref = (
             (None,) * 6 if same else
             tuple(np.zeros(shape, self.dtype) for shape in (P.shape, 13, 4, means.shape, base.shape, (N + 1, 13))))
+        self.cast = not same  # the kernel reads copies in its precision, filled by `copy_inputs`
+        # the arrays `copy_inputs` fills (float32), or placeholders of the same types (float64: the
+        # kernel reads the host's arrays, and `iteration_inputs` copies nothing)
+        self.buffers = ((self.P, self.x0, self.means, self.base, self.u_prev, self.ref) if not same else
+                        (P, np.zeros(13), means, base, np.zeros(4), np.zeros((N + 1, 13))))
         self.noise = np.zeros((K, N, 4), self.dtype)
         self.no_noise = np.zeros((0, N, 4), self.dtype)  # the fused update's: the kernel stores no noise
         self.compiled = False  # the kernel's specialisation for these inputs is loaded in this process
 
-    def inputs(self, P, x0, means, base, u_prev, ref):
-        """What changes every iteration in the kernel's precision: the host's arrays themselves
-        (float64), or copied into the float32 ones in one compiled call (beyond float32's range
-        ±inf, which the kernel's cost cap takes as it takes a float64 overflow)."""
-        if self.P is None:
-            return P, x0, means, base, u_prev, ref
-        c = np.ascontiguousarray  # (copy_into reads its source as one flat run; the others are the controller's own)
-        copy_inputs(P, x0, means, base, c(u_prev), c(ref), self.P, self.x0, self.means, self.base, self.u_prev,
-                    self.ref)
-        return self.P, self.x0, self.means, self.base, self.u_prev, self.ref
+    def read(self, P, x0, means, base, u_prev, ref):
+        """What the kernel reads this iteration: the host's arrays themselves (float64), or their
+        float32 copies, which `iteration_inputs` (`copy_inputs`) has just filled — beyond float32's
+        range ±inf, which the kernel's cost cap takes as it takes a float64 overflow."""
+        return (P, x0, means, base, u_prev, ref) if self.P is None else (
+            self.P, self.x0, self.means, self.base, self.u_prev, self.ref)
 
 
 def _heading(q: np.ndarray) -> float:

@@ -50,9 +50,15 @@ def mix64(z):
     return z ^ (z >> uint64(31))
 
 
+@_jit
+def key_hash(seed, iteration):
+    """The key of (seed, iteration) (uint64s): `mix64` twice over the seed's multiple and the count."""
+    return mix64(mix64(seed * uint64(0x100000001B3) ^ iteration) + _GOLDEN)
+
+
 @njit(cache=True)
 def _key(seed, iteration):
-    return mix64(mix64(uint64(seed) * uint64(0x100000001B3) ^ uint64(iteration)) + _GOLDEN)
+    return key_hash(uint64(seed), uint64(iteration))
 
 
 def iteration_key(seed: int, iteration: int) -> np.uint64:
@@ -61,6 +67,20 @@ def iteration_key(seed: int, iteration: int) -> np.uint64:
     a call; one beyond it, as the int64 of the same bits.)"""
     s, i = int(seed), int(iteration)
     return np.uint64(_key(s - (1 << 64) if s >= 1 << 63 else s, i - (1 << 64) if i >= 1 << 63 else i))
+
+
+@njit(cache=True)
+def _keys(seed, first, out):
+    for i in range(out.shape[0]):
+        out[i] = key_hash(uint64(seed), uint64(first) + uint64(i))
+
+
+def iteration_keys(seed: int, first: int, count: int) -> np.ndarray:
+    """`iteration_key(seed, first + i)` for i < count (uint64, (count,)), in one compiled call."""
+    out = np.empty(int(count), np.uint64)
+    s, f = int(seed), int(first) % (1 << 64)
+    _keys(s - (1 << 64) if s >= 1 << 63 else s, f - (1 << 64) if f >= 1 << 63 else f, out)
+    return out
 
 
 @_jit

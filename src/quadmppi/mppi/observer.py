@@ -288,6 +288,19 @@ def command_segments(times, commands, n, initial, a, b, delay, out_u, out_d):
     return m
 
 
+@njit(cache=True)
+def predict_through(times, commands, n, initial, a, b, delay, out_u, out_d, P, x0, dt, out):
+    """`predict_forward` from x0 (at a) through the commands in effect over [a, b)
+    (`command_segments`) into out (13,), in one call; returns whether out is finite."""
+    m = command_segments(times, commands, n, initial, a, b, delay, out_u, out_d)
+    y = predict_forward(P, x0, out_u[:m], out_d[:m], dt)
+    ok = True
+    for i in range(13):
+        out[i] = y[i]
+        ok = ok and math.isfinite(y[i])
+    return ok
+
+
 class CommandHistory:
     """The last commands sent, with their times, to ask which command acts when.
 
@@ -312,9 +325,11 @@ class CommandHistory:
 
     def push_command(self, t: float, cmd) -> None:
         """`push(t, cmd.as_array())` without building the array (once per control period)."""
-        u = self._slot(t)
-        u[0] = cmd.thrust
-        u[1:] = cmd.body_rates
+        i = self._n % self._t.shape[0]  # (`_slot`, inline: once per control period)
+        self._t[i] = t
+        self._n += 1
+        self._u[i, 0] = cmd.thrust
+        self._u[i, 1:] = cmd.body_rates
 
     def _slot(self, t: float) -> np.ndarray:
         """The ring's next row, taken for a command sent at t (its 4 entries to fill)."""
@@ -329,6 +344,13 @@ class CommandHistory:
         m = command_segments(self._t, self._u, self._n, self._initial, float(a), float(b), float(delay),
                              self._out_u, self._out_d)
         return self._out_u[:m], self._out_d[:m]
+
+    def predict(self, P: np.ndarray, x0: np.ndarray, a: float, b: float, delay: float, dt: float,
+                out: np.ndarray) -> bool:
+        """`predict_forward(P, x0, *segments(a, b, delay), dt)` into out (13,), in one compiled
+        call (`predict_through`); whether out is finite."""
+        return predict_through(self._t, self._u, self._n, self._initial, a, b, delay, self._out_u, self._out_d,
+                               P, x0, dt, out)
 
 
 @njit(cache=True)
@@ -372,6 +394,39 @@ def observer_step(s, cov, r, rcov, lag, ez, cmds, durs, x, h, tau_r, mass, k1, k
 
 
 @njit(cache=True)
+def observer_update(s, cov, r, rcov, lag, ez, times, commands, n, initial, a, b, delay, out_u, out_d, x, k, qt, limt,
+                    qr, inertia, P):
+    """`DisturbanceObserver.advance` in one compiled call: the commands in effect over [a, b)
+    (`command_segments`), `observer_step` with them and the estimate x at b, then
+    `write_estimates` into P (its result). k: the scalar parameters (`DisturbanceObserver._k`)."""
+    m = command_segments(times, commands, n, initial, a, b, delay, out_u, out_d)
+    observer_step(s, cov, r, rcov, lag, ez, out_u[:m], out_d[:m], x, b - a, k[K_TAU_R], k[K_MASS], k[K_DRAG1],
+                  k[K_DRAG2], k[K_GRAVITY], k[K_LAG], qt, k[K_VNOISE], limt, qr, k[K_RNOISE], k[K_MAX_OFFSET],
+                  k[K_GATE])
+    return write_estimates(P, s, r, inertia, k[K_MASS], k[K_DRAG1], k[K_DT])
+
+
+# the scalar parameters of `observer_update`, packed in one array (one argument, not eleven)
+K_TAU_R, K_MASS, K_DRAG1, K_DRAG2, K_GRAVITY, K_LAG, K_VNOISE, K_RNOISE, K_MAX_OFFSET, K_GATE, K_DT = range(11)
+# `DisturbanceObserver.advance`'s results: the estimates left P not finite; P is finite (and a
+# prediction asked for is not); P and the prediction are finite
+ADVANCE_FAILED, ADVANCED, PREDICTED = 0, 1, 2
+
+
+@njit(cache=True)
+def observer_predict(s, cov, r, rcov, lag, ez, times, commands, n, initial, a, b, delay, out_u, out_d, x, k, qt, limt,
+                     qr, inertia, P, b2, out):
+    """`observer_update` over [a, b), then, where it leaves P finite, the estimate x predicted
+    from b to b2 through the commands in effect (`predict_through`, the model's prediction step
+    k[K_DT]) into out: ADVANCE_FAILED, ADVANCED (out not finite) or PREDICTED."""
+    if not observer_update(s, cov, r, rcov, lag, ez, times, commands, n, initial, a, b, delay, out_u, out_d, x, k,
+                           qt, limt, qr, inertia, P):
+        return ADVANCE_FAILED
+    return PREDICTED if predict_through(times, commands, n, initial, b, b2, delay, out_u, out_d, P, x, k[K_DT],
+                                        out) else ADVANCED
+
+
+@njit(cache=True)
 def write_estimates(P, s, r, inertia, mass, drag_linear, dt):
     """The filters' estimates into the rollout model's packed vector P: the force m d, the
     thrust scale η, the drag (never below 0) and the torque J δ/dt (`DisturbanceObserver.write`).
@@ -411,6 +466,9 @@ class DisturbanceObserver:
         self._q_r = np.array([p.rate_process_noise, p.rate_offset_walk])
         self._lim_t = np.array([p.max_accel, p.thrust_scale_range[0], p.thrust_scale_range[1], p.max_drag])
         self._inertia = np.asarray(vehicle.inertia, dtype=np.float64)
+        self._k = np.array([p.rate_time_constant, vehicle.mass, vehicle.drag_linear, vehicle.drag_quadratic,
+                            vehicle.gravity, p.thrust_lag, p.velocity_noise, p.rate_noise, p.max_rate_offset,
+                            p.rate_gate, self.dt])  # (observer_update's K_* order)
         self._s = np.zeros(8)
         self._cov = np.zeros((8, 8))
         self._r = np.zeros((2, 3))
@@ -453,6 +511,29 @@ class DisturbanceObserver:
                       self._q_t, p.velocity_noise, self._lim_t, self._q_r, p.rate_noise, p.max_rate_offset,
                       p.rate_gate)
         self._t = t
+
+    def advance(self, t: float, x: np.ndarray, history: CommandHistory, P: np.ndarray, t_end: float | None = None,
+                out: np.ndarray | None = None) -> int:
+        """`update(t, x, history)` then `write(P)`, and with t_end the delay compensation's
+        prediction of x from t to t_end into out (13,) (`history.predict` with this observer's
+        command delay and prediction step): ADVANCE_FAILED (P not finite: nothing predicted),
+        ADVANCED or PREDICTED (out finite). The usual case is one compiled call
+        (`observer_update` or `observer_predict`)."""
+        h = history
+        if self._t is None or not t > self._t:
+            self.update(t, x, h)
+            if not self.write(P):
+                return ADVANCE_FAILED
+            ok = t_end is not None and h.predict(P, x, t, t_end, self.command_delay, self.dt, out)
+            return PREDICTED if ok else ADVANCED
+        args = (self._s, self._cov, self._r, self._rcov, self._lag, self._ez, h._t, h._u, h._n, h._initial, self._t, t,
+                self.command_delay, h._out_u, h._out_d, x, self._k, self._q_t, self._lim_t, self._q_r, self._inertia, P)
+        if t_end is None:
+            done = ADVANCED if observer_update(*args) else ADVANCE_FAILED
+        else:
+            done = observer_predict(*args, t_end, out)
+        self._t = t
+        return done
 
     def write(self, P: np.ndarray) -> bool:
         """The estimates into the slots of the packed rollout-model vector P (in place); whether

@@ -26,7 +26,7 @@ iterations sample their own times, so a reference that fails only beyond the hor
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,9 +35,9 @@ from ..command import sample_reference
 COLUMNS = ("state", "thrust", "a", "yaw")  # what the controller reads (body rates: state[:, 10:13])
 
 
-@dataclass(frozen=True)
-class Rows:
-    """Reference rows at an iteration's times (the columns of a `ReferenceSample` it reads)."""
+class Rows(NamedTuple):
+    """Reference rows at an iteration's times (the columns of a `ReferenceSample` it reads).
+    (A named tuple: built every iteration, in a third of a frozen dataclass's time.)"""
 
     state: np.ndarray  # (n, 13)
     thrust: np.ndarray  # (n,) N
@@ -62,6 +62,7 @@ class ReferenceWindow:
         self._key = None  # (trajectory, mass) of the stretch
         self._t0 = 0.0
         self._stretch = None  # Rows over the grid
+        self._phases: dict = {}  # stride -> the stretch's rows p, p + stride, … for each phase p (`_phase`)
         self._served = 0  # iterations the stretch has served
         self._skip = 0  # iterations left to sample directly (irregular steps: a stretch would not pay)
 
@@ -86,16 +87,29 @@ class ReferenceWindow:
                 return None
             self._key, self._t0, self._served = (trajectory, mass), float(times[0]), 0
             self._stretch = Rows(s.state, s.thrust, s.a, s.yaw)
+            self._phases = {}
             idx = self._grid_slice(trajectory, times, mass)
             if idx is None:
                 return None
         self._served += 1
-        s = self._stretch
-        c = np.ascontiguousarray  # (the kernels take contiguous arrays)
-        return Rows(c(s.state[idx]), c(s.thrust[idx]), c(s.a[idx]), c(s.yaw[idx]))
+        m0, step, n = idx
+        rows = self._phase(step, m0 % step)
+        i = m0 // step
+        return Rows(rows.state[i:i + n], rows.thrust[i:i + n], rows.a[i:i + n], rows.yaw[i:i + n])
 
-    def _grid_slice(self, trajectory, times: np.ndarray, mass: float) -> slice | None:
-        """The slice of the stretch's grid at `times`, or None when they are not on it."""
+    def _phase(self, step: int, p: int) -> Rows:
+        """The stretch's rows p, p + step, p + 2 step, … (contiguous copies, made once per stretch
+        and stride): an iteration's rows are then a contiguous view of one of them, which the
+        kernels take without a copy."""
+        phases = self._phases.get(step)
+        if phases is None:
+            s, c = self._stretch, np.ascontiguousarray
+            phases = self._phases[step] = [Rows(*(c(col[q::step]) for col in s)) for q in range(step)]
+        return phases[p]
+
+    def _grid_slice(self, trajectory, times: np.ndarray, mass: float) -> tuple[int, int, int] | None:
+        """(first grid point, stride, count) of the stretch's grid points at `times`, or None when
+        they are not on it."""
         if self._stretch is None or self._key[0] is not trajectory or self._key[1] != mass:
             return None
         n = times.shape[0]
@@ -105,8 +119,7 @@ class ReferenceWindow:
         m0, step = round(q0), round(qs)
         if abs(q0 - m0) > 1e-6 or abs(qs - step) * (n - 1) > 1e-6 or m0 < 0 or step < 1:
             return None
-        last = m0 + step * (n - 1)
-        return slice(m0, last + 1, step) if last < self._rows else None
+        return (m0, step, n) if m0 + step * (n - 1) < self._rows else None
 
     def _ran_out(self, trajectory, times: np.ndarray, mass: float) -> bool:
         """Whether `times` follow the present stretch of the same trajectory and mass, beyond its end."""
@@ -117,5 +130,6 @@ class ReferenceWindow:
     def clear(self) -> None:
         self._key = None
         self._stretch = None
+        self._phases = {}
         self._skip = 0
         self._rows = self.rows
