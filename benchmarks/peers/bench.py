@@ -1,6 +1,6 @@
 """quadmppi against other MPPI libraries on the same quadrotor problem, in one run.
 
-    python benchmarks/peers/bench.py [--iters 50] [--warmup 10]
+    python benchmarks/peers/bench.py [--iters 300] [--warmup 10]
 
 The driver (this file without --part; standard library only) runs each part in its own
 process, under the interpreter that has that peer installed, and merges what they report:
@@ -290,7 +290,8 @@ def main(argv=None) -> int:
     ap.add_argument("--part", choices=("torch", "jax"))
     ap.add_argument("--dtype", choices=("float32", "float64"), default="float32")
     ap.add_argument("--out")
-    ap.add_argument("--iters", type=int, default=50)
+    # 300: a p99 of 50 iterations is their largest but one (one spike decides it); of 300, the fourth
+    ap.add_argument("--iters", type=int, default=300)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
     ap.add_argument("--sizes", nargs="+", default=[f"{K}x{N}" for K, N in SIZES], help="KxN ...")
