@@ -55,7 +55,10 @@ class Command:
 
     def as_array(self) -> np.ndarray:
         """u = [F_t, ωx_d, ωy_d, ωz_d]."""
-        return np.array([self.thrust, *self.body_rates], dtype=np.float64)
+        u = np.empty(4)  # (filled, not built from a list: half the time, once per control period)
+        u[0] = self.thrust
+        u[1:] = self.body_rates
+        return u
 
     def with_status(self, status: str) -> "Command":
         """The same command with `status` (unchanged when it is the same)."""
