@@ -24,7 +24,7 @@ from quadmppi.mppi import kernels as km
 from quadmppi.mppi.noise import NORMALS, NORMALS32, iteration_key
 
 # (rollout_costs includes eqs. 4–5, fused into its blocks at the default fixed λ)
-STAGES = ("screen_state", "_start_state", "_references", "iteration_key", "iteration_inputs", "rollout_costs",
+STAGES = ("screen_state", "_start_state", "_references", "_key", "iteration_inputs", "rollout_costs",
           "finish_iteration", "_sent")
 COSTS = 18  # the costs among rollout_costs's arguments
 
@@ -73,10 +73,9 @@ def stage_times(K: int, precision: str, iterations: int = 1000) -> dict:
             return r
         return g
 
-    for name in ("_start_state", "_references", "_sent"):
+    for name in ("_start_state", "_references", "_key", "_sent"):
         setattr(ctrl, name, timed(name, getattr(ctrl, name)))
-    saved = {n: getattr(cm, n) for n in ("rollout_costs", "iteration_inputs", "finish_iteration", "screen_state",
-                                         "iteration_key")}
+    saved = {n: getattr(cm, n) for n in ("rollout_costs", "iteration_inputs", "finish_iteration", "screen_state")}
     try:
         for n, f in saved.items():
             setattr(cm, n, timed(n, f))
