@@ -21,6 +21,31 @@ def _hover_state(p=(0.0, 0.0, 3.0)):
     return x
 
 
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_a_plan_whose_last_input_is_a_strided_view_still_steps(precision):
+    """The kernel's float32 copies read their sources as flat runs: a state set from outside
+    with a non-contiguous u_prev is copied first, not a compile error in the step."""
+    ctrl = qm.MPPIController(VEH, qm.MPPIConfig(K=64, precision=precision))
+    x = _hover_state()
+    ctrl.reset(x, 0.0)
+    wide = np.tile(ctrl._hover, (2, 1)).T.copy()  # (4, 2): its column 0 is u_prev, strided
+    ctrl.state = MPPIState(ctrl.state.nominal, ctrl.state.t, wide[:, 0], 0)
+    assert not ctrl.state.u_prev.flags.c_contiguous
+    cmd = ctrl.step(0.0, x, _Still())
+    assert np.all(np.isfinite(cmd.as_array()))
+
+
+class _Still:
+    """Hover at (0, 0, 3)."""
+
+    name, period = "still", 1.0
+
+    def sample(self, times, mass=None):
+        t = np.atleast_1d(np.asarray(times, float))
+        p, z, n = np.tile([0.0, 0.0, 3.0], (len(t), 1)), np.zeros((len(t), 3)), np.zeros(len(t))
+        return qm.reference.ReferenceSample.from_flat(t, (p, z, z, z, z, n, n, n), mass or VEH.mass, VEH.gravity)
+
+
 def test_resample_interpolates_linearly(ctrl):
     c = ctrl.config
     nominal = np.arange(c.N, dtype=float)[:, None] * np.array([1.0, 0.1, -0.1, 0.01]) + np.array([10, 0, 0, 0])

@@ -245,15 +245,16 @@ class MPPIController:
         # (Sec. IV-B) into means[0], and what the kernel reads cast to its precision: one call
         nominal = np.empty_like(s.nominal)
         kn = self._kernel
-        ref_x = np.ascontiguousarray(ref.state)
+        c_ = np.ascontiguousarray  # (the float32 copies read their sources as one flat run)
+        ref_x, u_prev = c_(ref.state), c_(s.u_prev)
         iteration_inputs(ref.thrust, ref_x, self._base_kind, self._hover, s.nominal, (t_plan - s.t) / c.dt,
-                         self._tail_reference, self._ref_u, self._base, nominal, means, x, s.u_prev, self._P, kn.cast,
+                         self._tail_reference, self._ref_u, self._base, nominal, means, x, u_prev, self._P, kn.cast,
                          *kn.buffers)
         if self._cuda is not None:
-            self._cuda.rollouts(x, nominal, self._base, s.u_prev, ref_x, key, self._costs, self._P,
+            self._cuda.rollouts(x, nominal, self._base, u_prev, ref_x, key, self._costs, self._P,
                                 means=means, Q=self._Q, maha=self._maha)
         else:
-            P, x0, m, base, u_prev, ref_x = kn.read(self._P, x, means, self._base, s.u_prev, ref_x)
+            P, x0, m, base, u_prev, ref_x = kn.read(self._P, x, means, self._base, u_prev, ref_x)
             # eqs. 4–5 fused into the kernel's blocks at a fixed λ, without storing the noise; an
             # adaptive λ weights afterwards, from the noise
             lam, noise = (0.0, self._noise) if c.adaptive_lambda else (self._lam, kn.no_noise)
