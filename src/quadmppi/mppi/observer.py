@@ -325,11 +325,9 @@ class CommandHistory:
 
     def push_command(self, t: float, cmd) -> None:
         """`push(t, cmd.as_array())` without building the array (once per control period)."""
-        i = self._n % self._t.shape[0]  # (`_slot`, inline: once per control period)
-        self._t[i] = t
-        self._n += 1
-        self._u[i, 0] = cmd.thrust
-        self._u[i, 1:] = cmd.body_rates
+        u = self._slot(t)
+        u[0] = cmd.thrust
+        u[1:] = cmd.body_rates
 
     def _slot(self, t: float) -> np.ndarray:
         """The ring's next row, taken for a command sent at t (its 4 entries to fill)."""
