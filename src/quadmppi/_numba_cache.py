@@ -233,3 +233,9 @@ def _compile_in_child(dispatcher, sig) -> bool:
     except (OSError, pickle.PicklingError, subprocess.SubprocessError):
         return False
     return done.returncode == 0
+
+
+def python_of(f):
+    """The Python function of a Numba dispatcher (f itself under NUMBA_DISABLE_JIT, where `njit`
+    returns the function): for views of a buffer made in Python, with the layout the kernels use."""
+    return getattr(f, "py_func", f)

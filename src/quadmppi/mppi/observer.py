@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .._numba_cache import python_of
 from ..model.dynamics import P_DRAG, P_ETA, P_FEXT, P_TEXT, feasible_input, rk4_step
 from ..validation import Params, finite
 
@@ -309,14 +310,12 @@ class CommandHistory:
     """
 
     def __init__(self, initial: np.ndarray, capacity: int = 64) -> None:
-        self._t = np.full(capacity, -np.inf)
-        self._u = np.zeros((capacity, 4))
-        self._out_u = np.zeros((capacity + 1, 4))
-        self._out_d = np.zeros(capacity + 1)
+        self._buf = np.zeros(10 * capacity + 9)  # every array below, for the compiled update (`history_views`)
+        self._t, self._u, self._initial, self._out_u, self._out_d = python_of(history_views)(self._buf)
         self.reset(initial)
 
     def reset(self, initial: np.ndarray) -> None:
-        self._initial = np.array(initial, dtype=np.float64).reshape(4)
+        self._initial[:] = np.asarray(initial, dtype=np.float64).reshape(4)  # (in place: a view of the buffer)
         self._t[:] = -np.inf
         self._n = 0
 
@@ -391,12 +390,38 @@ def observer_step(s, cov, r, rcov, lag, ez, cmds, durs, x, h, tau_r, mass, k1, k
     rotation_filter_step(r, rcov, np.array([w0 / h, w1 / h, w2 / h]), x[10:13], h, tau_r, qr, rr, limr, gate)
 
 
+@njit(cache=True, inline="always")
+def history_views(buf):
+    """`CommandHistory`'s arrays, views of its one float64 buffer of 10 c + 9 floats (c: the
+    capacity): the send times (c,), the commands (c, 4), the initial command (4,), and the work
+    arrays of `command_segments` (c + 1, 4) and (c + 1,). (One buffer is one argument of a
+    compiled call: each array argument costs ~0.15 µs to pass, more than the update computes.)"""
+    c = (buf.shape[0] - 9) // 10
+    return (buf[0:c], buf[c:5 * c].reshape((c, 4)), buf[5 * c:5 * c + 4], buf[5 * c + 4:9 * c + 8].reshape((c + 1, 4)),
+            buf[9 * c + 8:10 * c + 9])
+
+
+OBSERVER_FLOATS = 118  # `observer_views`' buffer
+
+
+@njit(cache=True, inline="always")
+def observer_views(buf):
+    """`DisturbanceObserver`'s arrays, views of its one float64 buffer (OBSERVER_FLOATS): the
+    translation filter's state (8,) and covariance (8, 8), the rate filter's state (2, 3) and
+    covariances (3, 2, 2), the produced thrust (1,), the last body z axis (3,), the scalar
+    parameters k (11,: K_*), and q_t (4,), lim_t (4,), q_r (2,), the inertia (3,)."""
+    return (buf[0:8], buf[8:72].reshape((8, 8)), buf[72:78].reshape((2, 3)), buf[78:90].reshape((3, 2, 2)),
+            buf[90:91], buf[91:94], buf[94:105], buf[105:109], buf[109:113], buf[113:115], buf[115:118])
+
+
 @njit(cache=True)
-def observer_update(s, cov, r, rcov, lag, ez, times, commands, n, initial, a, b, delay, out_u, out_d, x, k, qt, limt,
-                    qr, inertia, P):
+def observer_update(a, b, n, x, obs, hist, delay, P):
     """`DisturbanceObserver.advance` in one compiled call: the commands in effect over [a, b)
     (`command_segments`), `observer_step` with them and the estimate x at b, then
-    `write_estimates` into P (its result). k: the scalar parameters (`DisturbanceObserver._k`)."""
+    `write_estimates` into P (its result). obs, hist: the observer's and the history's buffers
+    (`observer_views`, `history_views`); n: the history's count of commands sent."""
+    s, cov, r, rcov, lag, ez, k, qt, limt, qr, inertia = observer_views(obs)
+    times, commands, initial, out_u, out_d = history_views(hist)
     m = command_segments(times, commands, n, initial, a, b, delay, out_u, out_d)
     observer_step(s, cov, r, rcov, lag, ez, out_u[:m], out_d[:m], x, b - a, k[K_TAU_R], k[K_MASS], k[K_DRAG1],
                   k[K_DRAG2], k[K_GRAVITY], k[K_LAG], qt, k[K_VNOISE], limt, qr, k[K_RNOISE], k[K_MAX_OFFSET],
@@ -412,16 +437,15 @@ ADVANCE_FAILED, ADVANCED, PREDICTED = 0, 1, 2
 
 
 @njit(cache=True)
-def observer_predict(s, cov, r, rcov, lag, ez, times, commands, n, initial, a, b, delay, out_u, out_d, x, k, qt, limt,
-                     qr, inertia, P, b2, out):
+def observer_predict(a, b, n, x, obs, hist, delay, P, b2, out):
     """`observer_update` over [a, b), then, where it leaves P finite, the estimate x predicted
     from b to b2 through the commands in effect (`predict_through`, the model's prediction step
     k[K_DT]) into out: ADVANCE_FAILED, ADVANCED (out not finite) or PREDICTED."""
-    if not observer_update(s, cov, r, rcov, lag, ez, times, commands, n, initial, a, b, delay, out_u, out_d, x, k,
-                           qt, limt, qr, inertia, P):
+    if not observer_update(a, b, n, x, obs, hist, delay, P):
         return ADVANCE_FAILED
-    return PREDICTED if predict_through(times, commands, n, initial, b, b2, delay, out_u, out_d, P, x, k[K_DT],
-                                        out) else ADVANCED
+    times, commands, initial, out_u, out_d = history_views(hist)
+    return PREDICTED if predict_through(times, commands, n, initial, b, b2, delay, out_u, out_d, P, x,
+                                        observer_views(obs)[6][K_DT], out) else ADVANCED
 
 
 @njit(cache=True)
@@ -460,20 +484,20 @@ class DisturbanceObserver:
         self.dt = float(dt)  # the rollout model's prediction step (its rate dynamics)
         self.command_delay = float(command_delay)
         p = params
-        self._q_t = np.array([p.accel_noise, p.force_walk, p.thrust_scale_walk, p.drag_walk])
-        self._q_r = np.array([p.rate_process_noise, p.rate_offset_walk])
-        self._lim_t = np.array([p.max_accel, p.thrust_scale_range[0], p.thrust_scale_range[1], p.max_drag])
-        self._inertia = np.asarray(vehicle.inertia, dtype=np.float64)
-        self._k = np.array([p.rate_time_constant, vehicle.mass, vehicle.drag_linear, vehicle.drag_quadratic,
-                            vehicle.gravity, p.thrust_lag, p.velocity_noise, p.rate_noise, p.max_rate_offset,
-                            p.rate_gate, self.dt])  # (observer_update's K_* order)
-        self._s = np.zeros(8)
-        self._cov = np.zeros((8, 8))
-        self._r = np.zeros((2, 3))
-        self._rcov = np.zeros((3, 2, 2))
+        # every array, views of one buffer (the compiled update's one argument: `observer_views`)
+        self._buf = np.zeros(OBSERVER_FLOATS)
+        (self._s, self._cov, self._r, self._rcov, self._lag, self._ez, self._k, self._q_t, self._lim_t, self._q_r,
+         self._inertia) = python_of(observer_views)(self._buf)
+        self._q_t[:] = (p.accel_noise, p.force_walk, p.thrust_scale_walk, p.drag_walk)
+        self._q_r[:] = (p.rate_process_noise, p.rate_offset_walk)
+        self._lim_t[:] = (p.max_accel, p.thrust_scale_range[0], p.thrust_scale_range[1], p.max_drag)
+        self._inertia[:] = np.asarray(vehicle.inertia, dtype=np.float64)
+        self._k[:] = (p.rate_time_constant, vehicle.mass, vehicle.drag_linear, vehicle.drag_quadratic,
+                      vehicle.gravity, p.thrust_lag, p.velocity_noise, p.rate_noise, p.max_rate_offset,
+                      p.rate_gate, self.dt)  # (observer_update's K_* order)
         self._t: float | None = None
-        self._lag = np.array([vehicle.hover_thrust])  # the produced thrust (after the rotors' lag)
-        self._ez = np.array([0.0, 0.0, 1.0])  # the body z axis of the last estimate
+        self._lag[0] = vehicle.hover_thrust  # the produced thrust (after the rotors' lag)
+        self._ez[:] = (0.0, 0.0, 1.0)  # the body z axis of the last estimate
 
     def reset(self, x: np.ndarray, t: float | None = None) -> None:
         """Neutral estimates (no wrench, η = 1, no extra drag); velocity and rates from x."""
@@ -524,12 +548,11 @@ class DisturbanceObserver:
                 return ADVANCE_FAILED
             ok = t_end is not None and h.predict(P, x, t, t_end, self.command_delay, self.dt, out)
             return PREDICTED if ok else ADVANCED
-        args = (self._s, self._cov, self._r, self._rcov, self._lag, self._ez, h._t, h._u, h._n, h._initial, self._t, t,
-                self.command_delay, h._out_u, h._out_d, x, self._k, self._q_t, self._lim_t, self._q_r, self._inertia, P)
         if t_end is None:
-            done = ADVANCED if observer_update(*args) else ADVANCE_FAILED
+            done = ADVANCED if observer_update(self._t, t, h._n, x, self._buf, h._buf, self.command_delay, P) else (
+                ADVANCE_FAILED)
         else:
-            done = observer_predict(*args, t_end, out)
+            done = observer_predict(self._t, t, h._n, x, self._buf, h._buf, self.command_delay, P, t_end, out)
         self._t = t
         return done
 
