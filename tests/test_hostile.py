@@ -316,6 +316,19 @@ def test_command_status_is_checked_and_defaults_to_ok():
     assert worse(OK, REPAIRED, INVALID_STATE, DEADLINE) == INVALID_STATE
 
 
+def test_an_unchecked_command_is_the_same_frozen_command():
+    """`Command.unchecked` (the MPPI step's, without the status check) makes what `Command` makes."""
+    import dataclasses
+
+    rates = np.array([0.1, -0.2, 0.3])
+    fast, checked = Command.unchecked(9.0, rates, REPAIRED), Command(9.0, rates, REPAIRED)
+    assert type(fast) is Command and vars(fast).keys() == vars(checked).keys()
+    assert fast.thrust == checked.thrust == 9.0 and fast.body_rates is rates and fast.status == checked.status
+    assert fast.with_status(DEADLINE).status == DEADLINE and fast.status == REPAIRED
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.thrust = 1.0
+
+
 @pytest.mark.parametrize("scale, expected", [(1.0 + 0.999e-3, OK), (1.0 - 0.999e-3, OK), (1.0 + 1.001e-3, REPAIRED),
                                              (1.0 - 1.001e-3, REPAIRED)])
 @pytest.mark.parametrize("safe", [True, False])

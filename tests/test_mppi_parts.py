@@ -179,15 +179,16 @@ def test_non_finite_rollouts_get_no_weight_and_all_of_them_still_give_finite_wei
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_iteration_inputs_are_the_reference_inputs_the_resampled_nominal_and_their_casts(dtype):
-    """`iteration_inputs` (one call before the rollouts) gives what its three parts give."""
+    """`iteration_inputs` (one call before the rollouts) gives what its three parts give, in the
+    views of its two buffers (`host_views`, `kernel_views`)."""
     from quadmppi.model.dynamics import P_ETA, P_SIZE
-    from quadmppi.mppi.controller import iteration_inputs, reference_inputs, resample_nominal
+    from quadmppi.mppi.controller import host_views, iteration_inputs, kernel_views, reference_inputs, resample_nominal
 
     rng = np.random.default_rng(5)
-    N = 15
+    N, G1 = 15, 3
     thrust, ref, old = rng.uniform(5, 15, N + 1), rng.normal(size=(N + 1, 13)), rng.normal(size=(N, 4))
     hover, P, x0, u_prev = rng.normal(size=4), rng.normal(size=P_SIZE), rng.normal(size=13), rng.normal(size=4)
-    means = rng.normal(size=(3, N, 4))
+    means = rng.normal(size=(G1, N, 4))
     for kind in range(3):
         for tail in (False, True):
             want_u, want_base, want_nom = np.zeros((N, 4)), np.zeros((N, 4)), np.zeros((N, 4))
@@ -195,12 +196,18 @@ def test_iteration_inputs_are_the_reference_inputs_the_resampled_nominal_and_the
             resample_nominal(old, 1.3, want_u, tail, want_nom)
             want_means = means.copy()
             want_means[0] = want_nom
-            ref_u, base, nom, m = np.zeros((N, 4)), np.zeros((N, 4)), np.zeros((N, 4)), means.copy()
-            outs = tuple(np.zeros(a.shape, dtype) for a in (P, x0, means, base, u_prev, ref))
-            iteration_inputs(thrust, ref, kind, hover, old, 1.3, tail, ref_u, base, nom, m, x0, u_prev, P, True, *outs)
-            for got, want in ((ref_u, want_u), (base, want_base), (nom, want_nom), (m, want_means)):
+            host = np.zeros(P_SIZE + 4 + 4 * N * (G1 + 2))
+            hP, h_hover, ref_u, base, m = host_views.py_func(host, N)
+            assert m.shape == (G1, N, 4) and np.shares_memory(m, host)
+            hP[:], h_hover[:], m[:] = P, hover, means
+            kern = np.zeros(P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1), dtype)
+            outs = kernel_views.py_func(kern, N)  # P, x0, u_prev, means, base, ref
+            assert [a.shape for a in outs] == [(P_SIZE,), (13,), (4,), (G1, N, 4), (N, 4), (N + 1, 13)]
+            nom = np.zeros((N, 4))
+            iteration_inputs(thrust, ref, old, 1.3, nom, x0, u_prev, host, kern, kind, tail)
+            for got, want in ((ref_u, want_u), (base, want_base), (nom, want_nom), (m, want_means), (hP, P)):
                 np.testing.assert_array_equal(got, want)
-            for got, want in zip(outs, (P, x0, want_means, want_base, u_prev, ref)):
+            for got, want in zip(outs, (P, x0, u_prev, want_means, want_base, ref)):
                 np.testing.assert_array_equal(got, want.astype(dtype))
 
 
@@ -213,14 +220,17 @@ def test_finish_iteration_says_which_result_is_not_finite():
     hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
     x = np.zeros(13)
     x[3] = 1.0
-    nominal, delta, out = np.tile([v.hover_thrust, 0.0, 0.0, 0.0], (15, 1)), np.full((15, 4), 0.1), np.empty(4)
-    assert finish_iteration(nominal, delta, lo, hi, P, x, 0.05, out) == 0
+    nominal, delta, out = np.tile([v.hover_thrust, 0.0, 0.0, 0.0], (15, 1)), np.full((15, 4), 0.1), np.empty(8)
+    want_nominal = np.clip(nominal + delta, lo, hi)
+    assert finish_iteration(nominal, x, out, delta, lo, hi, P, 0.05) == 0
+    np.testing.assert_array_equal(nominal, want_nominal)  # the update, in place
     want = np.empty(4)
     assert limited_command(P, x, nominal[0], 0.05, lo, hi, want)
-    np.testing.assert_array_equal(out, want)
-    assert np.all(out >= lo) and np.all(out <= hi)
+    np.testing.assert_array_equal(out[0:4], want)
+    np.testing.assert_array_equal(out[4:8], nominal[0])  # the next iteration's u_prev, as it is
+    assert np.all(out[0:4] >= lo) and np.all(out[0:4] <= hi)
     delta[3, 2] = np.nan
-    assert finish_iteration(nominal, delta, lo, hi, P, x, 0.05, out) == UPDATE_NOT_FINITE
+    assert finish_iteration(nominal, x, out, delta, lo, hi, P, 0.05) == UPDATE_NOT_FINITE
     x[10] = np.inf  # the rates the command is made feasible at
     nominal[:] = [v.hover_thrust, 0.0, 0.0, 0.0]
-    assert finish_iteration(nominal, np.zeros((15, 4)), lo, hi, P, x, 0.05, out) == COMMAND_NOT_FINITE
+    assert finish_iteration(nominal, x, out, np.zeros((15, 4)), lo, hi, P, 0.05) == COMMAND_NOT_FINITE

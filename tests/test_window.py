@@ -26,12 +26,17 @@ def _times(t):
     return t + np.arange(N + 1) * DT
 
 
+def _horizon(t):
+    """`ReferenceWindow.sample`'s (t0, span, n) for the times `_times(t)`."""
+    return t, N * DT, N + 1
+
+
 def test_rows_are_the_trajectorys_samples_at_the_times_asked_for():
     traj = Counting(qm.trajectories.get("eight"))
     w = ReferenceWindow(H, int(round(N * DT / H)) + 100)
     for i in range(0, 120, 3):  # every third period: still on the grid
         times = _times(0.37 + i * H)
-        rows = w.sample(traj, times, 0.8)
+        rows = w.sample(traj, *_horizon(0.37 + i * H), 0.8)
         direct = traj.base.sample(times, mass=0.8)
         np.testing.assert_allclose(rows.state, direct.state, rtol=0, atol=1e-9)
         np.testing.assert_allclose(rows.thrust, direct.thrust, rtol=0, atol=1e-9)
@@ -55,17 +60,17 @@ def test_a_stretch_that_runs_out_is_followed_by_one_twice_as_long():
     w = ReferenceWindow(H, 175, 175 + 1600)
     for i in range(3000):
         times = _times(0.2 + i * H)
-        rows = w.sample(traj, times, 1.0)
+        rows = w.sample(traj, *_horizon(0.2 + i * H), 1.0)
         if i % 97 == 0:
             np.testing.assert_allclose(rows.state, traj.base.sample(times, mass=1.0).state, rtol=0, atol=1e-9)
     assert lengths == [175, 350, 700, 1400, 1775]  # served 101, 276, 626, 1326, then the rest
     other = Recording(qm.trajectories.get("eight"))
-    assert w.sample(other, _times(0.2 + 3000 * H), 1.0) is not None
+    assert w.sample(other, *_horizon(0.2 + 3000 * H), 1.0) is not None
     assert lengths[-1] == 175
     no_growth = ReferenceWindow(H, 175)
     lengths.clear()
     for i in range(300):
-        no_growth.sample(traj, _times(0.2 + i * H), 1.0)
+        no_growth.sample(traj, *_horizon(0.2 + i * H), 1.0)
     assert lengths == [175, 175, 175]
 
 
@@ -76,7 +81,7 @@ def test_off_the_grid_another_trajectory_or_mass_samples_anew():
                                  (0.02, b, 1.0, 1), (0.03, b, 1.0, 1),  # another object
                                  (0.04, b, 1.2, 2), (0.05, b, 1.2, 2),  # another mass
                                  (0.0645, b, 1.2, 3), (0.0745, b, 1.2, 3)):  # off the grid: a stretch there
-        assert w.sample(traj, _times(t), mass) is not None
+        assert w.sample(traj, *_horizon(t), mass) is not None
         assert traj.calls == calls
 
 
@@ -87,7 +92,7 @@ def test_irregular_steps_fall_back_to_direct_sampling():
     served = []
     for k in range(30):
         t += H * (1.0 + 0.37 * (k % 3))  # never on the last stretch's grid
-        served.append(w.sample(traj, _times(t), 1.0) is not None)
+        served.append(w.sample(traj, *_horizon(t), 1.0) is not None)
     # a stretch that served only its own iteration: the next BACKOFF iterations are the caller's
     # (the window samples nothing for them), then it tries a stretch again
     b = ReferenceWindow.BACKOFF
@@ -98,7 +103,7 @@ def test_irregular_steps_fall_back_to_direct_sampling():
 def test_a_stretch_that_is_not_finite_is_not_kept():
     traj = Counting(qm.trajectories.get("circle"), nan_after=1.0)  # NaN beyond 1 s: within the stretch
     w = ReferenceWindow(H, 175)
-    assert w.sample(traj, _times(0.0), 1.0) is None  # the caller samples its own (finite) times
+    assert w.sample(traj, *_horizon(0.0), 1.0) is None  # the caller samples its own (finite) times
 
 
 def test_the_controller_flies_the_same_with_and_without_the_window():

@@ -64,6 +64,19 @@ class Command:
         """The same command with `status` (unchanged when it is the same)."""
         return self if status == self.status else replace(self, status=status)
 
+    @classmethod
+    def unchecked(cls, thrust: float, body_rates: np.ndarray, status: str) -> "Command":
+        """`Command(thrust, body_rates, status)` for a status that is one of STATUSES already (a
+        controller's own constants), without the check: the frozen dataclass's `__init__` and
+        `__post_init__` take a microsecond, once per control period. The same object otherwise."""
+        c = _NEW(cls)
+        d = c.__dict__
+        d["thrust"], d["body_rates"], d["status"] = thrust, body_rates, status
+        return c
+
+
+_NEW = object.__new__
+
 
 class Controller(Protocol):
     """What `sim.fly` and the experiments need of a controller."""

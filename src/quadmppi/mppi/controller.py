@@ -6,14 +6,15 @@ from dataclasses import dataclass
 
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from .._numba_cache import compile_once
+from .._numba_cache import compile_once, python_of
 from ..command import (DEADLINE, FALLBACK, INVALID_REFERENCE, INVALID_STATE, OK, Command, check_time,
                        sample_reference, screen_state, worse)
-from ..model.dynamics import P_ETA, feasible_input
+from ..model.dynamics import P_ETA, P_SIZE, feasible_input
 from ..reference.flatness import flat_to_state
 from ..vehicle import VehicleParams
 from .config import INPUT_COSTS, MPPIConfig
@@ -35,9 +36,9 @@ KEYS_AHEAD = 256  # noise keys made at once (`MPPIController._key`: a table read
 PLAIN_COLUMNS = ("state", "thrust", "body_rates")  # the reference's columns the rollouts read (+ a, yaw: guides)
 
 
-@dataclass(frozen=True)
-class MPPIState:
-    """What changes between iterations: the nominal sequence, its time, the last input, the key."""
+class MPPIState(NamedTuple):
+    """What changes between iterations: the nominal sequence, its time, the last input, the key.
+    (A named tuple: one is made every iteration, in a third of a frozen dataclass's time.)"""
 
     nominal: np.ndarray  # (N, 4), u_j^nom applied over [t + j dt, t + (j+1) dt)
     t: float  # s, time of nominal[0] (when the command computed with it acts: step time + command delay)
@@ -131,15 +132,19 @@ class MPPIController:
         self._lam = float(c.lam)
         self.safe_mode = safe_mode
         v = self.vehicle
-        self._P = v.as_array()
+        # what `iteration_inputs` reads and fills on the host: views of one buffer (`host_views`)
+        self._host = np.zeros(P_SIZE + 4 + 4 * c.N * (G + 3))
+        self._P, self._hover, self._ref_u, self._base, self._means = python_of(host_views)(self._host, c.N)
+        self._P[:] = v.as_array()
+        self._hover[:] = (v.hover_thrust, 0.0, 0.0, 0.0)
         self._C = pack_cost(c)
         if self.field is not None:  # point tests along a step close enough to keep the real vehicle clear
             self._C[C_SPACING] = sample_spacing(self._F, scene.vehicle_radius)
         self._std = np.sqrt(np.asarray(c.sigma, dtype=np.float64))
         self._lo = np.array([v.thrust_min, -v.omega_xy_max, -v.omega_xy_max, -v.omega_z_max])
         self._hi = np.array([v.thrust_max, v.omega_xy_max, v.omega_xy_max, v.omega_z_max])
-        self._hover = np.array([v.hover_thrust, 0.0, 0.0, 0.0])
         self._offsets = np.arange(c.N + 1) * c.dt
+        self._span, self._n_ref = float(self._offsets[-1]), c.N + 1  # the horizon's length [s] and times
         self._base_kind = INPUT_COSTS.index(c.input_cost)  # (`reference_inputs`)
         self._tail_reference = c.tail == "reference"
         # the reference windows of what the cost tracks, the reference and its repair (guides), where
@@ -154,21 +159,24 @@ class MPPIController:
         in_flight = c.command_delay + c.estimate_delay
         self._history = CommandHistory(self._hover, capacity=int(math.ceil(in_flight / c.control_period)) + 8)
         # Work arrays reused every iteration (no allocation in the loop).
-        self._means = np.zeros((G + 1, c.N, 4))
+        self._nominal_in = self._means[0]  # (a view: `last_inputs`' nominal)
         self._maha = np.zeros((c.K, G + 1))
         self._shift = np.zeros(c.K)
         self._Q = np.zeros((c.N, self._M[0].shape[0], QCOLS))  # the moving obstacles' chords over the horizon
         self._costs = np.zeros(c.K)
         self._weights = np.zeros(c.K)
         self._delta = np.zeros((c.N, 4))
-        self._base = np.zeros((c.N, 4))
-        self._ref_u = np.zeros((c.N, 4))
         # the rollouts' floats: the config's on the CPU; the CUDA kernel is float64 (its results are
         # checked against the CPU's float64 kernel, tests/test_cuda_sim.py)
         self.precision = c.precision if backend == "cpu" else "float64"
-        self._kernel = _KernelInputs(self.precision, self._P, self._C, self._std, self._lo, self._hi, self._means,
-                                     self._base, c.dt, c.N, c.K)
+        self._kernel = _KernelInputs(self.precision, self._C, self._std, self._lo, self._hi, c.dt, c.N, c.K, G + 1)
+        # eqs. 4–5 fused into the kernel's blocks at a fixed λ, without storing the noise; an
+        # adaptive λ weights afterwards, from the noise (`_weigh`)
+        lam, noise = (0.0, self._kernel.noise) if c.adaptive_lambda else (self._lam, self._kernel.no_noise)
+        self._kernel.bind(self._host, self._base_kind, self._tail_reference, self._S, self._F, self._Q, self._bounds,
+                          noise, self._costs, self._maha, lam, self._la, self._delta)
         self._noise = self._kernel.noise
+        self._finish_fixed = (self._delta, self._lo, self._hi, self._P, c.dt)  # `finish_iteration`'s fixed arguments
         self.last_ess = float("nan")
         self.last_lambda = float("nan")
         self.last_missed = False  # the last step overran `config.deadline` (it returned `planned`)
@@ -214,14 +222,13 @@ class MPPIController:
             return self._sent(t, self._lost_state(t))
         estimate = x
         x, t_plan = self._start_state(t, x)
-        times = t_plan + self._offsets
-        refs = self._references(trajectory, t, times)
+        refs = self._references(trajectory, t, t_plan)
         if refs is None:  # safe_mode: the reference gave NaN/inf
             if self._hold is None and self._plan_covers(t):
                 return self._sent(t, self.planned(t, estimate).with_status(INVALID_REFERENCE))
             if self._hold is None:
                 self._hold = _Hover(self.vehicle.hover_thrust, estimate[0:3], _heading(estimate[3:7]))
-            refs = self._references(self._hold, t, times)
+            refs = self._references(self._hold, t, t_plan)
             status = INVALID_REFERENCE
         else:
             self._hold = None
@@ -242,24 +249,17 @@ class MPPIController:
             guide_sequences(self._P, x, self._policies, orig.state, orig.a, orig.yaw, guide.state, guide.a,
                             self._lo, self._hi, c.dt, means[1:])
         # the reference's inputs and the input cost's base, the nominal re-sampled at t_plan
-        # (Sec. IV-B) into means[0], and what the kernel reads cast to its precision: one call
+        # (Sec. IV-B) into means[0], and what the kernel reads copied in its precision: one call
         nominal = np.empty_like(s.nominal)
         kn = self._kernel
-        c_ = np.ascontiguousarray  # (the float32 copies read their sources as one flat run)
+        c_ = np.ascontiguousarray  # (the copies read their sources as one flat run)
         ref_x, u_prev = c_(ref.state), c_(s.u_prev)
-        iteration_inputs(ref.thrust, ref_x, self._base_kind, self._hover, s.nominal, (t_plan - s.t) / c.dt,
-                         self._tail_reference, self._ref_u, self._base, nominal, means, x, u_prev, self._P, kn.cast,
-                         *kn.buffers)
+        iteration_inputs(ref.thrust, ref_x, s.nominal, (t_plan - s.t) / c.dt, nominal, x, u_prev, *kn.fixed_inputs)
         if self._cuda is not None:
             self._cuda.rollouts(x, nominal, self._base, u_prev, ref_x, key, self._costs, self._P,
                                 means=means, Q=self._Q, maha=self._maha)
         else:
-            P, x0, m, base, u_prev, ref_x = kn.read(self._P, x, means, self._base, u_prev, ref_x)
-            # eqs. 4–5 fused into the kernel's blocks at a fixed λ, without storing the noise; an
-            # adaptive λ weights afterwards, from the noise
-            lam, noise = (0.0, self._noise) if c.adaptive_lambda else (self._lam, kn.no_noise)
-            args = (P, kn.C, self._S, self._F, self._Q, kn.Z, x0, m, self._bounds, base, u_prev, ref_x, kn.std, kn.lo,
-                    kn.hi, kn.dt, key, noise, self._costs, self._maha, lam, self._la, self._delta)
+            args = (*kn.head, key, *kn.tail)  # (`_KernelInputs.bind`: every argument but the key is fixed)
             self._last_args = args
             if not kn.compiled:  # the first call: compiled (or loaded) once among the processes
                 compile_once(rollout_costs, *args)
@@ -270,10 +270,12 @@ class MPPIController:
         else:
             self.last_ess = ess
         self.last_lambda = self._lam
-        self.last_inputs = (x, nominal.copy())  # for inspect.last_rollouts
+        # for inspect.last_rollouts: the start state and the nominal before the update, which
+        # `iteration_inputs` copied into means[0] (valid until the next step, as the kernel's inputs)
+        self.last_inputs = (x, self._nominal_in)
         late = c.deadline is not None and time.perf_counter() - started > c.deadline
-        out = np.empty(4)
-        done = finish_iteration(nominal, self._delta, self._lo, self._hi, self._P, x, c.dt, out)
+        out = np.empty(8)  # the command, and the updated nominal's first input (the next u_prev)
+        done = finish_iteration(nominal, x, out, *self._finish_fixed)
         if done == UPDATE_NOT_FINITE:  # a non-finite update is dropped: the last plan flies
             return self.planned(t, estimate).with_status(worse(status, FALLBACK, DEADLINE if late else OK))
         if late:
@@ -286,10 +288,10 @@ class MPPIController:
             cmd = self.planned(t, estimate)
             self.state = MPPIState(nominal, t_plan, self._plan_input(s, t), s.iteration + 1)
             return cmd.with_status(worse(cmd.status, status))
-        self.state = MPPIState(nominal, t_plan, nominal[0].copy(), s.iteration + 1)
+        self.state = MPPIState(nominal, t_plan, out[4:], s.iteration + 1)
         if done == COMMAND_NOT_FINITE:
             return self._safe_command(worse(status, FALLBACK))
-        return Command(float(out[0]), out[1:], status)  # `_output(x, nominal[0], status)`, computed above
+        return Command.unchecked(float(out[0]), out[1:4], status)  # `_output(x, nominal[0], status)`, computed above
 
     def last_noise(self) -> np.ndarray:
         """The noise δu^k (K, N, 4) of the last iteration's rollouts, relative to its nominal
@@ -371,12 +373,12 @@ class MPPIController:
             self._service = None
 
     # -- internals --------------------------------------------------------------------
-    def _references(self, trajectory, t: float, times: np.ndarray) -> tuple | None:
-        """(ref, orig, guide): the samples at `times` of what the tracking cost follows, of the
+    def _references(self, trajectory, t: float, t_plan: float) -> tuple | None:
+        """(ref, orig, guide): the samples at the horizon's times t_plan + j dt of what the tracking cost follows, of the
         reference and of its repair (the guides'; None without guides), checked finite. None in
         `safe_mode` when one is not (or the trajectory raises); without it, the ValueError."""
         if self._guide is None and self._policies.shape[0] == 0:  # free flight: the trajectory, its state and thrust
-            ref = self._sampled(0, trajectory, times, PLAIN_COLUMNS)
+            ref = self._sampled(0, trajectory, t_plan, PLAIN_COLUMNS)
             return None if ref is None else (ref, None, None)
         c, safe = self.config, self.safe_mode
         try:
@@ -388,20 +390,22 @@ class MPPIController:
             raise
         guides = self._policies.shape[0] > 0  # the guides also read a and yaw
         cols = PLAIN_COLUMNS + (("a", "yaw") if guides else ())
-        ref = self._sampled(0, tracked, times, cols)
+        ref = self._sampled(0, tracked, t_plan, cols)
         if ref is None or not guides:
             return None if ref is None else (ref, None, None)
         cols = ("state", "a", "yaw")
-        orig = ref if tracked is trajectory else self._sampled(1, trajectory, times, cols)
-        guide = ref if repaired is tracked else self._sampled(2, repaired, times, cols)
+        orig = ref if tracked is trajectory else self._sampled(1, trajectory, t_plan, cols)
+        guide = ref if repaired is tracked else self._sampled(2, repaired, t_plan, cols)
         return None if orig is None or guide is None else (ref, orig, guide)
 
-    def _sampled(self, i: int, trajectory, times: np.ndarray, cols: tuple[str, ...]):
-        """`trajectory` at `times` from reference window i (`mppi/window.py`), else sampled here
-        and checked (`sample_reference`: None in safe_mode when it is not finite)."""
+    def _sampled(self, i: int, trajectory, t_plan: float, cols: tuple[str, ...]):
+        """`trajectory` at t_plan + j dt (j = 0..N) from reference window i (`mppi/window.py`),
+        else sampled here and checked (`sample_reference`: None in safe_mode when it is not finite)."""
         m = self.vehicle.mass
-        rows = self._windows[i].sample(trajectory, times, m) if self._windows else None
-        return rows if rows is not None else sample_reference(trajectory, times, cols, self.safe_mode, mass=m)
+        rows = self._windows[i].sample(trajectory, t_plan, self._span, self._n_ref, m) if self._windows else None
+        if rows is not None:
+            return rows
+        return sample_reference(trajectory, t_plan + self._offsets, cols, self.safe_mode, mass=m)
 
     def _sent(self, t: float | None, cmd: Command) -> Command:
         """`cmd`, recorded as sent at t (the delay compensation's history) when t is known."""
@@ -577,7 +581,7 @@ def copy_into(out, a):
 
 @njit(cache=True)
 def copy_inputs(P, x0, means, base, u_prev, ref, P_out, x0_out, means_out, base_out, u_prev_out, ref_out):
-    """`copy_into` for each of the kernel's per-iteration inputs (`_KernelInputs.inputs`)."""
+    """`copy_into` for each of the kernel's per-iteration inputs (`kernel_views`)."""
     copy_into(P_out, P)
     copy_into(x0_out, x0)
     copy_into(means_out, means)
@@ -601,27 +605,54 @@ UPDATE_NOT_FINITE, COMMAND_NOT_FINITE = 1, 2  # `finish_iteration`'s results (0:
 
 
 @njit(cache=True)
-def finish_iteration(nominal, delta, lo, hi, P, x, dt, out):
+def finish_iteration(nominal, x, out, delta, lo, hi, P, dt):
     """`apply_update(nominal, delta, lo, hi)`, then the new nominal's first input made feasible
-    at x and limited into out (`limited_command`): 0, or UPDATE_NOT_FINITE (nominal is not to
-    be used), or COMMAND_NOT_FINITE (out is not)."""
+    at x and limited into out[0:4] (`limited_command`), and that input as it is into out[4:8]
+    (the next iteration's u_prev): 0, or UPDATE_NOT_FINITE (nominal is not to be used), or
+    COMMAND_NOT_FINITE (out[0:4] is not)."""
     if not apply_update(nominal, delta, lo, hi):
         return UPDATE_NOT_FINITE
-    return 0 if limited_command(P, x, nominal[0], dt, lo, hi, out) else COMMAND_NOT_FINITE
+    for m in range(4):
+        out[4 + m] = nominal[0, m]
+    return 0 if limited_command(P, x, nominal[0], dt, lo, hi, out[0:4]) else COMMAND_NOT_FINITE
+
+
+@njit(cache=True, inline="always")
+def host_views(buf, N):
+    """The host arrays of `iteration_inputs`, views of one float64 buffer of P_SIZE + 4 + 4N(G1 + 2)
+    floats: the packed model P (P_SIZE,), the hover input (4,), the reference's inputs ref_u (N, 4),
+    the input cost's base (N, 4) and the mixture's means (G1, N, 4). (One buffer is one argument of
+    a compiled call: each array argument costs ~0.15 µs to pass.)"""
+    G1 = (buf.shape[0] - P_SIZE - 4 - 8 * N) // (4 * N)
+    o = P_SIZE + 4 + 8 * N
+    return (buf[0:P_SIZE], buf[P_SIZE:P_SIZE + 4], buf[P_SIZE + 4:P_SIZE + 4 + 4 * N].reshape((N, 4)),
+            buf[P_SIZE + 4 + 4 * N:o].reshape((N, 4)), buf[o:o + 4 * N * G1].reshape((G1, N, 4)))
+
+
+@njit(cache=True, inline="always")
+def kernel_views(buf, N):
+    """The rollout kernel's per-iteration inputs in its precision, views of one buffer of
+    P_SIZE + 17 + 4N(G1 + 1) + 13(N + 1) floats: P (P_SIZE,), x0 (13,), u_prev (4,), the means
+    (G1, N, 4), the base (N, 4) and the reference rows (N + 1, 13) (`_KernelInputs`)."""
+    G1 = (buf.shape[0] - P_SIZE - 17 - 4 * N - 13 * (N + 1)) // (4 * N)
+    o = P_SIZE + 17
+    m = o + 4 * N * G1
+    return (buf[0:P_SIZE], buf[P_SIZE:P_SIZE + 13], buf[P_SIZE + 13:o], buf[o:m].reshape((G1, N, 4)),
+            buf[m:m + 4 * N].reshape((N, 4)), buf[m + 4 * N:m + 4 * N + 13 * (N + 1)].reshape((N + 1, 13)))
 
 
 @njit(cache=True)
-def iteration_inputs(thrust, ref_state, base_kind, hover, old, shift, tail_reference, ref_u, base, nominal, means, x0,
-                     u_prev, P, cast, P_out, x0_out, means_out, base_out, u_prev_out, ref_out):
+def iteration_inputs(thrust, ref_state, old, shift, nominal, x0, u_prev, host, kern, base_kind, tail_reference):
     """An iteration's inputs before the rollouts, in one call: `reference_inputs` (ref_u, base;
     the thrust scale from the model P), `resample_nominal` of `old` into nominal and means[0], and
-    with `cast` what the kernel reads copied into its precision's arrays (`copy_inputs`;
-    `_KernelInputs.buffers`)."""
+    what the kernel reads copied into its own arrays, in its precision (`copy_inputs`). host,
+    kern: the buffers of `host_views` and `kernel_views`."""
+    P, hover, ref_u, base, means = host_views(host, old.shape[0])
+    P_out, x0_out, u_prev_out, means_out, base_out, ref_out = kernel_views(kern, old.shape[0])
     reference_inputs(thrust, ref_state, P[P_ETA], base_kind, hover, ref_u, base)
     resample_nominal(old, shift, ref_u, tail_reference, nominal)
     means[0] = nominal
-    if cast:
-        copy_inputs(P, x0, means, base, u_prev, ref_state, P_out, x0_out, means_out, base_out, u_prev_out, ref_out)
+    copy_inputs(P, x0, means, base, u_prev, ref_state, P_out, x0_out, means_out, base_out, u_prev_out, ref_out)
 
 
 @njit(cache=True)
@@ -658,35 +689,37 @@ def resample_nominal(old, shift, ref_u, tail_reference, out):
 
 
 class _KernelInputs:
-    """The CPU kernel's inputs in its precision (`MPPIConfig.precision`): float64 passes the host's
-    arrays as they are; float32 keeps float32 copies, refreshed each iteration (`cast`), and the
-    float32 noise table. The noise δu comes back in the kernel's precision."""
+    """The CPU kernel's inputs in its precision (`MPPIConfig.precision`), and its arguments.
 
-    def __init__(self, precision: str, P, C, std, lo, hi, means, base, dt: float, N: int, K: int) -> None:
+    What changes every iteration is copied by `iteration_inputs` into arrays of the kernel's own,
+    views of one buffer (`kernel_views`; in float32 a float64 beyond float32's range becomes ±inf,
+    which the kernel's cost cap takes as it takes a float64 overflow); the rest is cast once here
+    (float32: the noise table too). So every argument of the kernel is a fixed array but the key:
+    `bind` builds them once, and an iteration passes `(*head, key, *tail)`. (A float64 kernel
+    reads copies too: the same numbers, 400 floats copied in a fraction of a microsecond, against a
+    tuple of 23 attributes built every iteration.) The noise δu comes back in the kernel's precision."""
+
+    def __init__(self, precision: str, C, std, lo, hi, dt: float, N: int, K: int, G1: int) -> None:
         self.dtype = np.dtype(precision)
         same = self.dtype == np.float64
         self.Z = NORMALS if same else NORMALS32
         self.C, self.std, self.lo, self.hi = (a if same else a.astype(self.dtype) for a in (C, std, lo, hi))
         self.dt = dt if same else self.dtype.type(dt)
-        # float32 copies of what changes every iteration (None: float64 passes the host's array)
-        self.P, self.x0, self.u_prev, self.means, self.base, self.ref = (
-            (None,) * 6 if same else
-            tuple(np.zeros(shape, self.dtype) for shape in (P.shape, 13, 4, means.shape, base.shape, (N + 1, 13))))
-        self.cast = not same  # the kernel reads copies in its precision, filled by `copy_inputs`
-        # the arrays `copy_inputs` fills (float32), or placeholders of the same types (float64: the
-        # kernel reads the host's arrays, and `iteration_inputs` copies nothing)
-        self.buffers = ((self.P, self.x0, self.means, self.base, self.u_prev, self.ref) if not same else
-                        (P, np.zeros(13), means, base, np.zeros(4), np.zeros((N + 1, 13))))
+        # the copies of what changes every iteration, filled by `copy_inputs`
+        self.buf = np.zeros(P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1), self.dtype)
+        self.P, self.x0, self.u_prev, self.means, self.base, self.ref = python_of(kernel_views)(self.buf, N)
         self.noise = np.zeros((K, N, 4), self.dtype)
         self.no_noise = np.zeros((0, N, 4), self.dtype)  # the fused update's: the kernel stores no noise
         self.compiled = False  # the kernel's specialisation for these inputs is loaded in this process
 
-    def read(self, P, x0, means, base, u_prev, ref):
-        """What the kernel reads this iteration: the host's arrays themselves (float64), or their
-        float32 copies, which `iteration_inputs` (`copy_inputs`) has just filled — beyond float32's
-        range ±inf, which the kernel's cost cap takes as it takes a float64 overflow."""
-        return (P, x0, means, base, u_prev, ref) if self.P is None else (
-            self.P, self.x0, self.means, self.base, self.u_prev, self.ref)
+    def bind(self, host, base_kind, tail_reference, S, F, Q, bounds, noise, costs, maha, lam, la, delta) -> None:
+        """Fix the arguments: `iteration_inputs`'s after its per-iteration ones (`fixed_inputs`),
+        and the kernel's before the key (`head`) and after it (`tail`), the controller's arrays
+        (filled in place every iteration) and this object's copies."""
+        self.fixed_inputs = (host, self.buf, base_kind, tail_reference)
+        self.head = (self.P, self.C, S, F, Q, self.Z, self.x0, self.means, bounds, self.base, self.u_prev, self.ref,
+                     self.std, self.lo, self.hi, self.dt)
+        self.tail = (noise, costs, maha, lam, la, delta)
 
 
 def _heading(q: np.ndarray) -> float:

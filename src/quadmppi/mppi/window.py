@@ -66,29 +66,32 @@ class ReferenceWindow:
         self._served = 0  # iterations the stretch has served
         self._skip = 0  # iterations left to sample directly (irregular steps: a stretch would not pay)
 
-    def sample(self, trajectory, times: np.ndarray, mass: float) -> Rows | None:
-        """The rows at `times` (1-D, evenly spaced, increasing) from the stretch, sampling a new
-        one when needed; None when it does not serve them (the caller samples `times` itself)."""
-        idx = self._grid_slice(trajectory, times, mass)
+    def sample(self, trajectory, t0: float, span: float, n: int, mass: float) -> Rows | None:
+        """The rows at the n times t0 + j·span/(n − 1) (an iteration's horizon: t0 its first time,
+        span its length [s]) from the stretch, sampling a new one when needed; None when it does
+        not serve them (the caller samples those times itself). (Times as numbers, not an array:
+        building one is a NumPy call, and most iterations need only its ends.)"""
+        t1 = t0 + span
+        idx = self._grid_slice(trajectory, t0, t1, n, mass)
         if idx is None:
             if self._stretch is not None and self._served <= 1:
                 self._skip = self.BACKOFF
-            ran_out = self._ran_out(trajectory, times, mass)
+            ran_out = self._ran_out(trajectory, t0, t1, mass)
             self._rows = min(2 * self._rows, self.max_rows) if ran_out else self.rows
             self._stretch = None
             if self._skip > 0:
                 self._skip -= 1
                 return None
-            grid = times[0] + np.arange(self._rows) * self.h
-            if grid[-1] < times[-1]:
+            grid = t0 + np.arange(self._rows) * self.h
+            if grid[-1] < t1:
                 return None  # the horizon is longer than the stretch: nothing to gain
             s = sample_reference(trajectory, grid, COLUMNS, True, mass=mass)
             if s is None:
                 return None
-            self._key, self._t0, self._served = (trajectory, mass), float(times[0]), 0
+            self._key, self._t0, self._served = (trajectory, mass), t0, 0
             self._stretch = Rows(s.state, s.thrust, s.a, s.yaw)
             self._phases = {}
-            idx = self._grid_slice(trajectory, times, mass)
+            idx = self._grid_slice(trajectory, t0, t1, n, mass)
             if idx is None:
                 return None
         self._served += 1
@@ -107,13 +110,11 @@ class ReferenceWindow:
             phases = self._phases[step] = [Rows(*(c(col[q::step]) for col in s)) for q in range(step)]
         return phases[p]
 
-    def _grid_slice(self, trajectory, times: np.ndarray, mass: float) -> tuple[int, int, int] | None:
-        """(first grid point, stride, count) of the stretch's grid points at `times`, or None when
-        they are not on it."""
+    def _grid_slice(self, trajectory, a: float, b: float, n: int, mass: float) -> tuple[int, int, int] | None:
+        """(first grid point, stride, count) of the stretch's grid points at the n times from a to
+        b, or None when they are not on it."""
         if self._stretch is None or self._key[0] is not trajectory or self._key[1] != mass:
             return None
-        n = times.shape[0]
-        a, b = float(times[0]), float(times[-1])  # (Python floats: NumPy scalars' arithmetic is slower)
         q0 = (a - self._t0) / self.h
         qs = (b - a) / (self.h * (n - 1)) if n > 1 else 1.0  # the stride, in grid points
         m0, step = round(q0), round(qs)
@@ -121,11 +122,12 @@ class ReferenceWindow:
             return None
         return (m0, step, n) if m0 + step * (n - 1) < self._rows else None
 
-    def _ran_out(self, trajectory, times: np.ndarray, mass: float) -> bool:
-        """Whether `times` follow the present stretch of the same trajectory and mass, beyond its end."""
+    def _ran_out(self, trajectory, a: float, b: float, mass: float) -> bool:
+        """Whether the times from a to b follow the present stretch of the same trajectory and mass,
+        beyond its end."""
         if self._stretch is None or self._key[0] is not trajectory or self._key[1] != mass:
             return False
-        return times[-1] > self._t0 + (self._rows - 1) * self.h and times[0] >= self._t0
+        return b > self._t0 + (self._rows - 1) * self.h and a >= self._t0
 
     def clear(self) -> None:
         self._key = None
