@@ -146,22 +146,32 @@ def test_sigterm_in_main_exits_143_with_one_line_and_restores_the_handler(monkey
     assert not (tmp_path / "t.json").exists()
 
 
-def test_a_signal_while_the_results_are_written_waits_for_them(tmp_path):
-    before = signal.getsignal(signal.SIGINT)
+@pytest.fixture
+def sigint_as_at_start():
+    """SIGINT as a command starts with it: the default handler, not blocked in the main thread
+    (whatever the earlier tests of this worker left: under xdist this test once saw the signal
+    go unhandled in 2 of 6 full runs, never alone), restored after."""
+    handler = signal.getsignal(signal.SIGINT)
+    mask = signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, handler)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+
+
+def test_a_signal_while_the_results_are_written_waits_for_them(tmp_path, sigint_as_at_start):
     with pytest.raises(KeyboardInterrupt, match="after the results were written"):
         with interrupt.holding():
             interrupt.hold()
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)
+            signal.raise_signal(signal.SIGINT)  # delivered to this thread, now (os.kill may pick another)
             (tmp_path / "a").write_text("whole")
     assert (tmp_path / "a").read_text() == "whole"
-    assert signal.getsignal(signal.SIGINT) is before
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     with pytest.raises(interrupt.Terminated):  # a second signal: at once
         with interrupt.sigterm_raises(), interrupt.holding():
             interrupt.hold()
-            os.kill(os.getpid(), signal.SIGTERM)
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(1)
+            signal.raise_signal(signal.SIGTERM)
+            signal.raise_signal(signal.SIGTERM)
             raise AssertionError("the second SIGTERM did not stop the block")
 
 
