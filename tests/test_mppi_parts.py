@@ -234,3 +234,30 @@ def test_finish_iteration_says_which_result_is_not_finite():
     x[10] = np.inf  # the rates the command is made feasible at
     nominal[:] = [v.hover_thrust, 0.0, 0.0, 0.0]
     assert finish_iteration(nominal, x, out, np.zeros((15, 4)), lo, hi, P, 0.05) == COMMAND_NOT_FINITE
+
+
+@pytest.mark.parametrize("layout", ["history", "observer", "host", "kernel"])
+def test_each_buffer_layout_gives_every_float_to_exactly_one_view(layout):
+    """The views of the step's buffers (`observer.history_views`, `observer_views`,
+    `controller.host_views`, `kernel_views`) partition their buffer: each float in one view only,
+    none left over, with the shapes the compiled calls read."""
+    from quadmppi.model.dynamics import P_SIZE
+    from quadmppi.mppi.controller import host_views, kernel_views
+    from quadmppi.mppi.observer import OBSERVER_FLOATS, history_views, observer_views
+
+    N, G1, cap = 15, 3, 11
+    size, views = {
+        "history": (10 * cap + 9, lambda b: history_views.py_func(b)),
+        "observer": (OBSERVER_FLOATS, lambda b: observer_views.py_func(b)),
+        "host": (P_SIZE + 4 + 4 * N * (G1 + 2), lambda b: host_views.py_func(b, N)),
+        "kernel": (P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1), lambda b: kernel_views.py_func(b, N)),
+    }[layout]
+    buf = np.arange(size, dtype=np.float64)
+    parts = views(buf)
+    assert all(np.shares_memory(v, buf) for v in parts)
+    np.testing.assert_array_equal(np.sort(np.concatenate([v.ravel() for v in parts])), buf)
+    shapes = {"history": [(cap,), (cap, 4), (4,), (cap + 1, 4), (cap + 1,)],
+              "observer": [(8,), (8, 8), (2, 3), (3, 2, 2), (1,), (3,), (11,), (4,), (4,), (2,), (3,)],
+              "host": [(P_SIZE,), (4,), (N, 4), (N, 4), (G1, N, 4)],
+              "kernel": [(P_SIZE,), (13,), (4,), (G1, N, 4), (N, 4), (N + 1, 13)]}[layout]
+    assert [v.shape for v in parts] == shapes

@@ -444,8 +444,9 @@ def observer_predict(a, b, n, x, obs, hist, delay, P, b2, out):
     if not observer_update(a, b, n, x, obs, hist, delay, P):
         return ADVANCE_FAILED
     times, commands, initial, out_u, out_d = history_views(hist)
-    return PREDICTED if predict_through(times, commands, n, initial, b, b2, delay, out_u, out_d, P, x,
-                                        observer_views(obs)[6][K_DT], out) else ADVANCED
+    k = observer_views(obs)[6]  # the scalar parameters (K_*)
+    return PREDICTED if predict_through(times, commands, n, initial, b, b2, delay, out_u, out_d, P, x, k[K_DT],
+                                        out) else ADVANCED
 
 
 @njit(cache=True)
