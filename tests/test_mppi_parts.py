@@ -182,7 +182,8 @@ def test_iteration_inputs_are_the_reference_inputs_the_resampled_nominal_and_the
     """`iteration_inputs` (one call before the rollouts) gives what its three parts give, in the
     views of its two buffers (`host_views`, `kernel_views`)."""
     from quadmppi.model.dynamics import P_ETA, P_SIZE
-    from quadmppi.mppi.controller import host_views, iteration_inputs, kernel_views, reference_inputs, resample_nominal
+    from quadmppi.mppi.controller import (host_floats, host_views, iteration_inputs, kernel_floats, kernel_views,
+                                          reference_inputs, resample_nominal)
 
     rng = np.random.default_rng(5)
     N, G1 = 15, 3
@@ -196,11 +197,11 @@ def test_iteration_inputs_are_the_reference_inputs_the_resampled_nominal_and_the
             resample_nominal(old, 1.3, want_u, tail, want_nom)
             want_means = means.copy()
             want_means[0] = want_nom
-            host = np.zeros(P_SIZE + 4 + 4 * N * (G1 + 2))
+            host = np.zeros(host_floats(N, G1))
             hP, h_hover, ref_u, base, m = host_views.py_func(host, N)
             assert m.shape == (G1, N, 4) and np.shares_memory(m, host)
             hP[:], h_hover[:], m[:] = P, hover, means
-            kern = np.zeros(P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1), dtype)
+            kern = np.zeros(kernel_floats(N, G1), dtype)
             outs = kernel_views.py_func(kern, N)  # P, x0, u_prev, means, base, ref
             assert [a.shape for a in outs] == [(P_SIZE,), (13,), (4,), (G1, N, 4), (N, 4), (N + 1, 13)]
             nom = np.zeros((N, 4))
@@ -242,15 +243,15 @@ def test_each_buffer_layout_gives_every_float_to_exactly_one_view(layout):
     `controller.host_views`, `kernel_views`) partition their buffer: each float in one view only,
     none left over, with the shapes the compiled calls read."""
     from quadmppi.model.dynamics import P_SIZE
-    from quadmppi.mppi.controller import host_views, kernel_views
-    from quadmppi.mppi.observer import OBSERVER_FLOATS, history_views, observer_views
+    from quadmppi.mppi.controller import host_floats, host_views, kernel_floats, kernel_views
+    from quadmppi.mppi.observer import OBSERVER_FLOATS, history_floats, history_views, observer_views
 
     N, G1, cap = 15, 3, 11
     size, views = {
-        "history": (10 * cap + 9, lambda b: history_views.py_func(b)),
+        "history": (history_floats(cap), lambda b: history_views.py_func(b)),
         "observer": (OBSERVER_FLOATS, lambda b: observer_views.py_func(b)),
-        "host": (P_SIZE + 4 + 4 * N * (G1 + 2), lambda b: host_views.py_func(b, N)),
-        "kernel": (P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1), lambda b: kernel_views.py_func(b, N)),
+        "host": (host_floats(N, G1), lambda b: host_views.py_func(b, N)),
+        "kernel": (kernel_floats(N, G1), lambda b: kernel_views.py_func(b, N)),
     }[layout]
     buf = np.arange(size, dtype=np.float64)
     parts = views(buf)

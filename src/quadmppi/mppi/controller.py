@@ -133,7 +133,7 @@ class MPPIController:
         self.safe_mode = safe_mode
         v = self.vehicle
         # what `iteration_inputs` reads and fills on the host: views of one buffer (`host_views`)
-        self._host = np.zeros(P_SIZE + 4 + 4 * c.N * (G + 3))
+        self._host = np.zeros(host_floats(c.N, G + 1))
         self._P, self._hover, self._ref_u, self._base, self._means = python_of(host_views)(self._host, c.N)
         self._P[:] = v.as_array()
         self._hover[:] = (v.hover_thrust, 0.0, 0.0, 0.0)
@@ -617,6 +617,16 @@ def finish_iteration(nominal, x, out, delta, lo, hi, P, dt):
     return 0 if limited_command(P, x, nominal[0], dt, lo, hi, out[0:4]) else COMMAND_NOT_FINITE
 
 
+def host_floats(N: int, G1: int) -> int:
+    """The size of `host_views`' buffer for a horizon of N and G1 mixture components."""
+    return P_SIZE + 4 + 4 * N * (G1 + 2)
+
+
+def kernel_floats(N: int, G1: int) -> int:
+    """The size of `kernel_views`' buffer for a horizon of N and G1 mixture components."""
+    return P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1)
+
+
 @njit(cache=True, inline="always")
 def host_views(buf, N):
     """The host arrays of `iteration_inputs`, views of one float64 buffer of P_SIZE + 4 + 4N(G1 + 2)
@@ -706,7 +716,7 @@ class _KernelInputs:
         self.C, self.std, self.lo, self.hi = (a if same else a.astype(self.dtype) for a in (C, std, lo, hi))
         self.dt = dt if same else self.dtype.type(dt)
         # the copies of what changes every iteration, filled by `copy_inputs`
-        self.buf = np.zeros(P_SIZE + 17 + 4 * N * (G1 + 1) + 13 * (N + 1), self.dtype)
+        self.buf = np.zeros(kernel_floats(N, G1), self.dtype)
         self.P, self.x0, self.u_prev, self.means, self.base, self.ref = python_of(kernel_views)(self.buf, N)
         self.noise = np.zeros((K, N, 4), self.dtype)
         self.no_noise = np.zeros((0, N, 4), self.dtype)  # the fused update's: the kernel stores no noise

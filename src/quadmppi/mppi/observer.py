@@ -310,7 +310,7 @@ class CommandHistory:
     """
 
     def __init__(self, initial: np.ndarray, capacity: int = 64) -> None:
-        self._buf = np.zeros(10 * capacity + 9)  # every array below, for the compiled update (`history_views`)
+        self._buf = np.zeros(history_floats(capacity))  # every array below, for the compiled update (`history_views`)
         self._t, self._u, self._initial, self._out_u, self._out_d = python_of(history_views)(self._buf)
         self.reset(initial)
 
@@ -388,6 +388,11 @@ def observer_step(s, cov, r, rcov, lag, ez, cmds, durs, x, h, tau_r, mass, k1, k
     drag = np.array([kd * s[0], kd * s[1], kd * s[2]])
     translation_filter_step(s, cov, phi, drag, x[7:10], h, gravity, qt, rv, limt)
     rotation_filter_step(r, rcov, np.array([w0 / h, w1 / h, w2 / h]), x[10:13], h, tau_r, qr, rr, limr, gate)
+
+
+def history_floats(capacity: int) -> int:
+    """The size of `history_views`' buffer for a ring of `capacity` commands."""
+    return 10 * capacity + 9
 
 
 @njit(cache=True, inline="always")
