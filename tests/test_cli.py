@@ -2,9 +2,11 @@
 import json
 import subprocess
 import sys
+import time
 
 import pytest
 
+import quadmppi as qm
 from quadmppi.cli import main
 
 
@@ -113,6 +115,18 @@ def test_timing_command_json_and_plot(tmp_path, capsys):
     prov = r["provenance"]
     assert prov["command_line"].startswith("quadmppi timing --K 64 128") and prov["quadmppi_version"]
     assert prov["K"] == [64, 128] and prov["N"] == [5] and prov["iterations"] == 5
+
+
+def test_timing_paced_says_so_and_records_it(tmp_path, capsys):
+    js = tmp_path / "t.json"
+    t0 = time.monotonic()
+    assert main(["timing", "--K", "64", "--N", "5", "--iterations", "3", "--paced", "--json", str(js),
+                 "--no-progress"]) == 0
+    # 20 warm-up and 3 timed iterations, each started on its own 10 ms tick
+    assert time.monotonic() - t0 >= 23 * qm.MPPIConfig().control_period
+    r = json.loads(js.read_text())
+    assert r["paced"] is True and r["provenance"]["paced"] is True
+    assert "paced at 100 Hz" in capsys.readouterr().out.splitlines()[0]
 
 
 def test_faults_command_table_json_and_figure(tmp_path, capsys):

@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     tm.add_argument("--threads", type=_positive_int, default=None, help="Numba threads (default: all cores)")
     tm.add_argument("--precision", default=None, choices=("float32", "float64"),
                     help="the CPU rollout kernel's floats (default: MPPIConfig's, float32; CUDA runs float64)")
+    tm.add_argument("--paced", action="store_true",
+                    help="start each iteration on the 100 Hz control period, idle in between, as a real-time "
+                    "loop does (default: back to back, the controller's own speed)")
     tm.add_argument("--out", type=Path, default=None, help="directory for the Fig. 3 plot")
     tm.add_argument("--json", type=Path, default=None, help="write the results as JSON here")
     tm.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -365,25 +368,29 @@ def cmd_timing(args) -> int:
     from .mppi import MPPIConfig
 
     precision = args.precision or MPPIConfig().precision
-    results = tm.sweep(Ks, Ns, args.iterations, args.backend, progress=not args.no_progress, precision=precision)
+    results = tm.sweep(Ks, Ns, args.iterations, args.backend, progress=not args.no_progress, precision=precision,
+                       paced=args.paced)
     threads = numba.get_num_threads()
     ran = precision if args.backend == "cpu" else "float64"
-    print(f"MPPI iteration time, backend {args.backend} ({device}), {threads} threads, {ran}, {args.iterations} iterations")
+    pace = f", paced at {1.0 / MPPIConfig().control_period:.0f} Hz" if args.paced else ""
+    print(f"MPPI iteration time, backend {args.backend} ({device}), {threads} threads, {ran}, {args.iterations} "
+          f"iterations{pace}")
     print(f"{'K':>7s} {'N':>4s} {'median ms':>10s} {'p99 ms':>8s} {'p99.9 ms':>9s} {'max ms':>8s}")
     for r in results:
         mark = "" if r.p99_ms <= 10.0 else "  > 10 ms"
         print(f"{r.K:7d} {r.N:4d} {r.median_ms:10.3f} {r.p99_ms:8.3f} {r.p999_ms:9.3f} {r.max_ms:8.3f}{mark}")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        tm.plot_sweep(results, args.out / f"timing_{args.backend}.png", device=device)
+        tm.plot_sweep(results, args.out / f"timing_{args.backend}.png", device=device + pace)
         print(f"wrote {args.out}/timing_{args.backend}.png")
     if args.json is not None:
         from .provenance import run_record
 
         write_json(args.json, {"backend": args.backend, "device": device, "threads": threads, "precision": ran,
-                               "results": [dict(r.__dict__) for r in results],
+                               "paced": args.paced, "results": [dict(r.__dict__) for r in results],
                                "provenance": run_record(None, backend=args.backend, device=device, threads=threads,
                                                         iterations=args.iterations, K=list(Ks), N=list(Ns),
+                                                        paced=args.paced,
                                                         config=MPPIConfig(precision=precision))})
     return 0
 

@@ -58,9 +58,9 @@ def check_backend(backend: str) -> None:
 
 
 def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, backend: str = "cpu",
-                   trajectory: str = "circle", precision: str | None = None) -> TimingResult:
+                   trajectory: str = "circle", precision: str | None = None, paced: bool = False) -> TimingResult:
     """Median, p99, p99.9 and max of `MPPIController.step` (Alg. 1 lines 3–18) at K rollouts, N
-    steps (`precision`: the CPU kernel's, default MPPIConfig's).
+    steps (`precision`: the CPU kernel's, default MPPIConfig's; `paced`: see `time_steps`).
 
     The controller flies the closed loop on the plant, so every iteration sees a realistic,
     changing state; only `step` is timed, and the warm-up iterations are excluded.
@@ -71,14 +71,20 @@ def time_iteration(K: int, N: int, iterations: int = 200, warmup: int = 20, back
     cfg = qm.MPPIConfig().replace(K=K, N=N, **({"precision": precision} if precision else {}))
     kwargs = {} if backend == "cpu" else {"backend": backend}
     ctrl = qm.MPPIController(veh, cfg, **kwargs)
-    ms = time_steps(ctrl, qm.trajectories.get(trajectory), iterations, warmup)
+    ms = time_steps(ctrl, qm.trajectories.get(trajectory), iterations, warmup, paced=paced)
     return TimingResult(K, N, float(np.median(ms)), float(np.percentile(ms, 99)), float(ms.max()),
                         float(np.percentile(ms, 99.9)))
 
 
-def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarray:
+def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20, paced: bool = False) -> np.ndarray:
     """Wall time [ms] of `ctrl.step` over `iterations` control periods of a closed loop on the
-    plant along `traj`, after `warmup` untimed ones."""
+    plant along `traj`, after `warmup` untimed ones.
+
+    Back to back (the default), each step follows the last at once: the controller's own speed.
+    With `paced`, each step starts on the next tick of the control period (monotonic clock), the
+    loop sleeping until then, as a real-time loop (`bridge.offboard`) runs it: the iteration as a
+    vehicle sees it, with the cores idle between periods (on the 2-core VM of benchmarks/RESULTS.md
+    that made it 1.5–2× slower). A step that overruns its period starts the next one at once."""
     import quadmppi as qm
 
     mass = ctrl.vehicle.mass
@@ -90,7 +96,15 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarra
     if hasattr(ctrl, "prepare"):  # the global guide plans before the flight, as `sim.fly` has it
         ctrl.prepare(traj, 0.0)
     times = np.empty(iterations)
+    tick = time.monotonic()
     for i in range(warmup + iterations):
+        if paced:
+            tick += period
+            delay = tick - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            else:  # overran: this period starts now, not a burst of late ones
+                tick = time.monotonic()
         t0 = time.perf_counter()
         cmd = ctrl.step(i * period, plant.state, traj)
         dt = time.perf_counter() - t0
@@ -101,7 +115,7 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20) -> np.ndarra
 
 
 def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu", progress: bool = True,
-          precision: str | None = None):
+          precision: str | None = None, paced: bool = False):
     """`time_iteration` for every (K, N); a tqdm bar over the grid when `progress`. A backend that
     cannot run here is a ValueError before the first point (`check_backend`)."""
     from .common import run_each
@@ -109,7 +123,7 @@ def sweep(Ks=DEFAULT_K, Ns=DEFAULT_N, iterations: int = 200, backend: str = "cpu
     check_backend(backend)
     grid = [(K, N) for N in Ns for K in Ks]
     return run_each(grid, lambda kn: time_iteration(kn[0], kn[1], iterations=iterations, backend=backend,
-                                                    precision=precision),
+                                                    precision=precision, paced=paced),
                     progress, desc=f"timing ({backend})", unit="config", label=lambda kn: f"K={kn[0]} N={kn[1]}")
 
 
