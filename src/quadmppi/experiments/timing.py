@@ -84,7 +84,8 @@ def time_steps(ctrl, traj, iterations: int = 200, warmup: int = 20, paced: bool 
     With `paced`, each step starts on the next tick of the control period (monotonic clock), the
     loop sleeping until then, as a real-time loop (`bridge.offboard`) runs it: the iteration as a
     vehicle sees it, with the cores idle between periods (on the 2-core VM of benchmarks/RESULTS.md
-    that made it 1.5–2× slower). A step that overruns its period starts the next one at once."""
+    that made K = 896 about twice as slow). A step that overruns its period starts the next one at
+    once."""
     import quadmppi as qm
 
     mass = ctrl.vehicle.mass
