@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.core.compiler import Compiler
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from ..model.dynamics import P_SIZE, ZERO, feasible_input, rk4_step
@@ -33,6 +34,18 @@ ROWS = 22  # cost, the clearance carried from step to step (cost.obstacle_cost)
 # clearances it stores), and the field's bound reads at most this many coarse blocks.
 CUT_SLACK = 1e-3
 CUT_BLOCKS = 64
+
+
+class NoAliasCompiler(Compiler):
+    """Numba's pipeline with the function's pointer arguments declared `noalias` to LLVM, as
+    Numba's parallel lowering declares those of the function it makes of a parallel loop's body:
+    for a function whose callers never pass it arrays that overlap one it writes. Without it the
+    lane loops of a non-inlined function may not vectorise: a store to one array might change
+    another it reads."""
+
+    def define_pipelines(self):
+        self.state.flags.noalias = True
+        return super().define_pipelines()
 
 
 @njit(cache=True, inline="always")
@@ -174,6 +187,102 @@ def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
     return s
 
 
+# Not inlined: the obstacle terms of a block's rollouts, the kernel's branchiest part. Inlined in
+# the parallel loop's body, Numba's parfor passes and the gufunc's second typing ran over it in
+# each precision: 45 % of the kernel's cold compile (float64 189 -> 105 s, float32 185 -> 111 s),
+# for code that an obstacle-free flight never runs. It runs once per block, after the block's
+# steps, on the positions they recorded. Without Numba's reference counting (_nrt=False: it
+# allocates nothing, the kernel passes its scratch), since each count is an atomic operation on
+# an array that both threads share (per block and step, they cost 7-24 % of a scene's kernel),
+# and with noalias (5 % more), it runs at 0.96-1.07x the inlined code (benchmarks/RESULTS.md).
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", pipeline_class=NoAliasCompiler, _nrt=False)
+def obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, n, consts):
+    """Eq. 22 and the graded term of `cost.obstacle_cost` on the motions of a block's lanes
+    i < n (`rollout_costs`, doc there), step by step from X[j] to X[j + 1] (X: (N + 1, 3,
+    lanes), the lanes' positions at steps 0…N): the broad phase, the field at the steps' ends,
+    the terms added to W[R_COST] (W's rows R_PREV and 0:3 receive each step's two ends, R_CLR
+    the clearance carried). consts holds the kernel's scalars (`rollout_costs`)."""
+    use_field, refine, broad, r_field, near, cut_static, cut_moving, r_body, err, spacing, c0 = consts
+    nm = Q.shape[1]
+    for i in range(n):
+        W[R_CLR, i] = c0
+    cut_prev = False  # the last step's field reads were left out: W[R_CLR] is stale
+    for j in range(X.shape[0] - 1):
+        for i in range(n):
+            W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i] = X[j, 0, i], X[j, 1, i], X[j, 2, i]
+            W[0, i], W[1, i], W[2, i] = X[j + 1, 0, i], X[j + 1, 1, i], X[j + 1, 2, i]
+        # the box of the block's motions over this step; fin is NaN if a lane is not finite
+        lx = ly = lz = math.inf
+        hx = hy = hz = -math.inf
+        fin = ZERO
+        for i in range(n):
+            a, b = W[R_PREV, i], W[0, i]
+            lx, hx = min(lx, a, b), max(hx, a, b)
+            a, b = W[R_PREV + 1, i], W[1, i]
+            ly, hy = min(ly, a, b), max(hy, a, b)
+            a, b = W[R_PREV + 2, i], W[2, i]
+            lz, hz = min(lz, a, b), max(hz, a, b)
+            fin += (W[0, i] - W[0, i]) + (W[1, i] - W[1, i]) + (W[2, i] - W[2, i]) + (
+                W[R_PREV, i] - W[R_PREV, i]) + (W[R_PREV + 1, i] - W[R_PREV + 1, i]) + (
+                W[R_PREV + 2, i] - W[R_PREV + 2, i])
+        boxed = fin == 0.0 and broad
+        cut = use_field and boxed and (
+            field_box_bound(F, lx, ly, lz, hx, hy, hz, CUT_BLOCKS) - r_field > cut_static)
+        na = 0
+        for q in range(nm):
+            if not (boxed and chord_apart(Q, j, q, cut_moving, lx, ly, lz, hx, hy, hz)):
+                for col in range(QCOLS):
+                    Qa[0, na, col] = Q[j, q, col]
+                na += 1
+        static = obstacle_count(S) > 0 and not cut
+        if use_field and not cut:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
+            if cut_prev:  # loop for every lane, then refined for the few near an obstacle
+                for i in range(n):  # (a cut step's reads were beyond the refinement's reach)
+                    W[R_CLR, i] = field_sd_nearest(F, W[R_PREV, i], W[R_PREV + 1, i],
+                                                   W[R_PREV + 2, i]) - r_field
+            for i in range(n):
+                E[i] = field_sd_nearest(F, W[0, i], W[1, i], W[2, i]) - r_field
+            if refine:
+                for i in range(n):
+                    if E[i] < near:
+                        E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
+        elif not use_field:
+            for i in range(n):
+                E[i] = math.inf
+        if (static or na > 0) and not (boxed and (use_field or obstacle_count(S) == 0)):
+            obstacle_lanes(C, S, F, Qa, np.int64(na), static, W, E, n)  # exact primitives, non-finite lanes
+        elif static or na > 0:
+            # `cost.obstacle_terms` on the field and the moving chords, term by term over the
+            # lanes (the same expressions): loops that vectorise, and the point tests of
+            # `cost.field_step_clearance` only for the lanes whose end balls leave a gap
+            for i in range(n):
+                G[i] = math.inf
+                H[i] = False
+            if static:
+                nu = 0
+                for i in range(n):
+                    dx, dy, dz = W[0, i] - W[R_PREV, i], W[1, i] - W[R_PREV + 1, i], W[2, i] - W[R_PREV + 2, i]
+                    L = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    G[i] = E[i]
+                    U[nu] = i
+                    nu += 0 if W[R_CLR, i] + E[i] - 2.0 * err >= L else 1
+                for q in range(nu):
+                    i = U[q]
+                    cm = field_segment_sampled(F, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
+                                               W[0, i], W[1, i], W[2, i], spacing)
+                    G[i] = cm if cm < G[i] else G[i]
+                for i in range(n):
+                    H[i] = not (G[i] > 0.0)
+            if na > 0:
+                moving_lanes(Qa, np.int64(na), r_body, refine, W, G, H, M, n)
+            for i in range(n):
+                W[R_COST, i] += obstacle_sum(C, H[i], G[i])
+        if not cut:
+            for i in range(n):
+                W[R_CLR, i] = E[i]
+        cut_prev = cut
+
+
 @njit(cache=True, parallel=True, nogil=True, fastmath=FAST, error_model="numpy")
 def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha,
                   lam, la, delta):
@@ -239,11 +348,12 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     # refinement), and a moving obstacle when `chord_apart` holds at `cut_moving`
     cut_static = (near if refine else 0.0) + CUT_SLACK
     cut_moving = S[0][META_RADIUS] + (C[C_MARGIN] if refine else 0.0) + CUT_SLACK
-    nm = Q.shape[1]
     broad = C[C_BROAD] != 0.0  # 0: every lane's step against everything (the reference path)
     r_body = S[0][META_RADIUS]
     err = F[0][FM_ERR]
     spacing = C[C_SPACING] if C[C_SPACING] > 0.0 else sample_spacing(F, -1.0)  # as `cost.obstacle_terms`
+    c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])  # the field at x0, every lane's first clearance
+    consts = (use_field, refine, broad, r_field, near, cut_static, cut_moving, r_body, err, spacing, c0)
     # the blocks of each component: component c has ceil(size_c / LANES) of them
     first = np.zeros(G1 + 1, np.int64)
     for c in range(G1):
@@ -259,20 +369,20 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
         n = min(LANES, bounds[c + 1] - k0)
         W = np.empty((ROWS, LANES), x0.dtype)  # the kernel's precision: x0's (float64 or float32)
         D = np.empty((N, 4, LANES), x0.dtype)
-        E = np.empty(LANES, x0.dtype)
         for i in range(LANES):
             for r in range(13):
                 W[r, i] = x0[r]
             W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
             W[R_COST, i] = 0.0
-        c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])
-        for i in range(LANES):
-            W[R_CLR, i] = c0
-        Qa = np.empty((1, nm, QCOLS))  # the moving obstacles near this block at step j (chords)
-        cut_prev = False  # the last step's field reads were left out: W[R_CLR] is stale
-        G = np.empty(LANES)  # per lane: the least clearance of the step, its verdict, the moving
-        H = np.empty(LANES, np.bool_)  # obstacles' least distance, and the lanes whose end balls
-        M = np.empty(LANES)  # leave a gap (the fast path of `cost.obstacle_terms` below)
+        X = np.empty((N + 1 if obstacles else 0, 3, LANES), x0.dtype)  # the positions, for `obstacle_block`
+        if obstacles:
+            for i in range(LANES):
+                X[0, 0, i], X[0, 1, i], X[0, 2, i] = x0[0], x0[1], x0[2]
+        M = np.empty(LANES)  # scratch of `block_share` and `obstacle_block`
+        Qa = np.empty((1, Q.shape[1], QCOLS))  # `obstacle_block`'s: the moving obstacles near the block at step j
+        E = np.empty(LANES, x0.dtype)  # per lane: the field's clearance at the step's end, the least clearance
+        G = np.empty(LANES)  # of the step, its verdict, and the lanes whose end balls leave a gap (the fast
+        H = np.empty(LANES, np.bool_)  # path of `cost.obstacle_terms`)
         U = np.empty(LANES, np.int64)
         # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
         # from vectorising whatever loop they are in.
@@ -298,77 +408,11 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
             else:
                 for i in range(n):
                     lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 1)
-            if obstacles:  # eq. 22 and the graded term on this step's motion (branchy: out of the lane loop)
-                # the box of the block's motions over this step; fin is NaN if a lane is not finite
-                lx = ly = lz = math.inf
-                hx = hy = hz = -math.inf
-                fin = ZERO
+            if obstacles:
                 for i in range(n):
-                    a, b = W[R_PREV, i], W[0, i]
-                    lx, hx = min(lx, a, b), max(hx, a, b)
-                    a, b = W[R_PREV + 1, i], W[1, i]
-                    ly, hy = min(ly, a, b), max(hy, a, b)
-                    a, b = W[R_PREV + 2, i], W[2, i]
-                    lz, hz = min(lz, a, b), max(hz, a, b)
-                    fin += (W[0, i] - W[0, i]) + (W[1, i] - W[1, i]) + (W[2, i] - W[2, i]) + (
-                        W[R_PREV, i] - W[R_PREV, i]) + (W[R_PREV + 1, i] - W[R_PREV + 1, i]) + (
-                        W[R_PREV + 2, i] - W[R_PREV + 2, i])
-                boxed = fin == 0.0 and broad
-                cut = use_field and boxed and (
-                    field_box_bound(F, lx, ly, lz, hx, hy, hz, CUT_BLOCKS) - r_field > cut_static)
-                na = 0
-                for q in range(nm):
-                    if not (boxed and chord_apart(Q, j, q, cut_moving, lx, ly, lz, hx, hy, hz)):
-                        for col in range(QCOLS):
-                            Qa[0, na, col] = Q[j, q, col]
-                        na += 1
-                static = obstacle_count(S) > 0 and not cut
-                if use_field and not cut:  # the field at the steps' ends: `cost.end_clearance`, in a branch-free
-                    if cut_prev:  # loop for every lane, then refined for the few near an obstacle
-                        for i in range(n):  # (a cut step's reads were beyond the refinement's reach)
-                            W[R_CLR, i] = field_sd_nearest(F, W[R_PREV, i], W[R_PREV + 1, i],
-                                                           W[R_PREV + 2, i]) - r_field
-                    for i in range(n):
-                        E[i] = field_sd_nearest(F, W[0, i], W[1, i], W[2, i]) - r_field
-                    if refine:
-                        for i in range(n):
-                            if E[i] < near:
-                                E[i] = field_sd_clamped(F, W[0, i], W[1, i], W[2, i]) - r_field
-                elif not use_field:
-                    for i in range(n):
-                        E[i] = math.inf
-                if (static or na > 0) and not (boxed and (use_field or obstacle_count(S) == 0)):
-                    obstacle_lanes(C, S, F, Qa, na, static, W, E, n)  # the exact primitives, non-finite lanes
-                elif static or na > 0:
-                    # `cost.obstacle_terms` on the field and the moving chords, term by term over the
-                    # lanes (the same expressions): loops that vectorise, and the point tests of
-                    # `cost.field_step_clearance` only for the lanes whose end balls leave a gap
-                    for i in range(n):
-                        G[i] = math.inf
-                        H[i] = False
-                    if static:
-                        nu = 0
-                        for i in range(n):
-                            dx, dy, dz = W[0, i] - W[R_PREV, i], W[1, i] - W[R_PREV + 1, i], W[2, i] - W[R_PREV + 2, i]
-                            L = math.sqrt(dx * dx + dy * dy + dz * dz)
-                            G[i] = E[i]
-                            U[nu] = i
-                            nu += 0 if W[R_CLR, i] + E[i] - 2.0 * err >= L else 1
-                        for q in range(nu):
-                            i = U[q]
-                            cm = field_segment_sampled(F, W[R_PREV, i], W[R_PREV + 1, i], W[R_PREV + 2, i],
-                                                       W[0, i], W[1, i], W[2, i], spacing)
-                            G[i] = cm if cm < G[i] else G[i]
-                        for i in range(n):
-                            H[i] = not (G[i] > 0.0)
-                    if na > 0:
-                        moving_lanes(Qa, na, r_body, refine, W, G, H, M, n)
-                    for i in range(n):
-                        W[R_COST, i] += obstacle_sum(C, H[i], G[i])
-                if not cut:
-                    for i in range(n):
-                        W[R_CLR, i] = E[i]
-                cut_prev = cut
+                    X[j + 1, 0, i], X[j + 1, 1, i], X[j + 1, 2, i] = W[0, i], W[1, i], W[2, i]
+        if obstacles:  # eq. 22 and the graded term on every step's motion (branchy: out of the lane loop)
+            obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, np.int64(n), consts)
         if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
             A = np.zeros(LANES)  # one component's sums, contiguous over lanes (vectorised)
             for g in range(G1):
