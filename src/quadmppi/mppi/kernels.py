@@ -187,15 +187,18 @@ def mahalanobis4(u0, u1, u2, u3, m0, m1, m2, m3, std):
     return s
 
 
-# Not inlined: the obstacle terms of a block's rollouts, the kernel's branchiest part. Inlined in
-# the parallel loop's body, Numba's parfor passes and the gufunc's second typing ran over it in
-# each precision: 45 % of the kernel's cold compile (float64 189 -> 105 s, float32 185 -> 111 s),
-# for code that an obstacle-free flight never runs. It runs once per block, after the block's
-# steps, on the positions they recorded. Without Numba's reference counting (_nrt=False: it
-# allocates nothing, the kernel passes its scratch), since each count is an atomic operation on
-# an array that both threads share (per block and step, they cost 7-24 % of a scene's kernel),
-# and with noalias (5 % more), it runs at 0.96-1.07x the inlined code (benchmarks/RESULTS.md).
-@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", pipeline_class=NoAliasCompiler, _nrt=False)
+# Not inlined by Numba: the obstacle terms of a block's rollouts, the kernel's branchiest part.
+# Inlined in the parallel loop's body, Numba's parfor passes and the gufunc's second typing ran
+# over it in each precision: 45 % of the kernel's cold compile (float64 189 -> 105 s, float32
+# 185 -> 111 s), for code that an obstacle-free flight never runs. It runs once per block, after
+# the block's steps, on the positions they recorded; LLVM inlines it (forceinline: LLVM's part
+# of the compile is small). Called once per block and step, as a function of its own, Numba's
+# reference counts on its array arguments cost 7-24 % of a scene's kernel (each an atomic
+# operation on an array that both threads share), hence _nrt=False: it allocates nothing, the
+# kernel passes its scratch. Replayed on recorded flights, 0.98-1.04x the inlined code on the
+# static scenes, 1.04-1.07x on the moving ones (docs/decisions.md, "Test run").
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", pipeline_class=NoAliasCompiler, _nrt=False,
+      forceinline=True)
 def obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, n, consts):
     """Eq. 22 and the graded term of `cost.obstacle_cost` on the motions of a block's lanes
     i < n (`rollout_costs`, doc there), step by step from X[j] to X[j + 1] (X: (N + 1, 3,
