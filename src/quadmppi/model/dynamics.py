@@ -170,7 +170,13 @@ def rk4_step(P, x, f, tx, ty, tz, dt):
 
 @_jit
 def _clip(v, lo, hi):
-    return lo if v < lo else (hi if v > hi else v)
+    """v limited to [lo, hi] (lo ≤ hi; NaN stays NaN), as min(v, hi) then max(·, lo): the same
+    value as `lo if v < lo else (hi if v > hi else v)`, but each select has the operand order of
+    x86's minps / maxps, so that the vectorised lane loop clips in two instructions; the nested
+    form compiled to compares and blends once the block body became a function of its own
+    (`kernels.block_rollouts`), 29 more instructions in the lane loop."""
+    v = hi if hi < v else v
+    return lo if v < lo else v
 
 
 @_jit

@@ -50,7 +50,10 @@ class NoAliasCompiler(Compiler):
 
 @njit(cache=True, inline="always")
 def _clip(v, lo, hi):
-    return lo if v < lo else (hi if v > hi else v)
+    """v limited to [lo, hi] (lo ≤ hi; NaN stays NaN): min, then max, each select one vminps /
+    vmaxps in the vectorised lane loop (`dynamics._clip`)."""
+    v = hi if hi < v else v
+    return lo if v < lo else v
 
 
 @njit(cache=True, inline="always")
@@ -286,6 +289,83 @@ def obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, n, consts):
         cut_prev = cut
 
 
+# The body of `rollout_costs`'s parallel loop, one block of rollouts, in a function of its own.
+# Written in the loop, Numba's parfor passes and the gufunc's second typing ran over all of it in
+# each precision; as a call they see one statement (the float32 kernel's cold compile 93 -> 64 s,
+# docs/decisions.md, "Test run"). As `obstacle_block`: LLVM inlines it (forceinline), so the
+# machine code is the same loops, and no reference counting (_nrt=False): it allocates nothing,
+# the parallel loop passes its scratch.
+@njit(cache=True, nogil=True, fastmath=FAST, error_model="numpy", pipeline_class=NoAliasCompiler, _nrt=False,
+      forceinline=True)
+def block_rollouts(Pt, Ct, sd, lo4, hi4, consts, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, dt,
+                   key, noise, costs, maha, lam, la, part, W, D, X, M, Qa, E, G, H, U, c, k0, n, metric, obstacles,
+                   fused, keep, blk):
+    """Block blk of `rollout_costs` (doc there): its rollouts k0 … k0 + n − 1 of component c."""
+    N = means.shape[1]
+    G1 = means.shape[0]
+    for i in range(LANES):
+        for r in range(13):
+            W[r, i] = x0[r]
+        W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
+        W[R_COST, i] = 0.0
+    if obstacles:
+        for i in range(LANES):
+            X[0, 0, i], X[0, 1, i], X[0, 2, i] = x0[0], x0[1], x0[2]
+    # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
+    # from vectorising whatever loop they are in.
+    for i in range(n):
+        k = k0 + i
+        for j in range(N):
+            n0, n1, n2, n3 = normals4(Z, key, k, j, N)
+            D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
+    i0 = bounds[c] - k0  # the component's first rollout is its mean itself: no noise
+    if 0 <= i0 < n:
+        for j in range(N):
+            D[j, 0, i0], D[j, 1, i0], D[j, 2, i0], D[j, 3, i0] = ZERO, ZERO, ZERO, ZERO
+    for j in range(N):
+        mj = (means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3])
+        oj = (means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3])
+        bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
+        rj = to_fixed_tuple(ref[j + 1], 13)
+        # the metric as a constant in each loop: a branch on it inside one loop kept eq. 19's
+        # acos in the vectorised loop (called on every lane, then discarded: 20 % at K = 8192)
+        if metric == 0:
+            for i in range(n):
+                lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 0)
+        else:
+            for i in range(n):
+                lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 1)
+        if obstacles:
+            for i in range(n):
+                X[j + 1, 0, i], X[j + 1, 1, i], X[j + 1, 2, i] = W[0, i], W[1, i], W[2, i]
+    if obstacles:  # eq. 22 and the graded term on every step's motion (branchy: out of the lane loop)
+        obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, np.int64(n), consts)
+    if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
+        A = M  # one component's sums, contiguous over lanes (vectorised); M is scratch here
+        for g in range(G1):
+            A[:] = 0.0
+            for j in range(N):
+                for m in range(4):
+                    if std[m] > 0.0:
+                        d = means[g, j, m] - means[0, j, m]
+                        r = 1.0 / std[m]
+                        for i in range(LANES):
+                            e = (D[j, m, i] - d) * r
+                            A[i] += e * e
+            for i in range(n):
+                maha[k0 + i, g] = A[i]
+    for i in range(n):
+        k = k0 + i
+        if keep:
+            for j in range(N):
+                noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
+                noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
+        cst = W[R_COST, i]
+        costs[k] = cst if math.isfinite(cst) else COST_CAP
+    if fused:
+        block_share(costs, maha, la, lam, D, k0, n, M, part[blk])
+
+
 @njit(cache=True, parallel=True, nogil=True, fastmath=FAST, error_model="numpy")
 def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo, hi, dt, key, noise, costs, maha,
                   lam, la, delta):
@@ -372,74 +452,16 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
         n = min(LANES, bounds[c + 1] - k0)
         W = np.empty((ROWS, LANES), x0.dtype)  # the kernel's precision: x0's (float64 or float32)
         D = np.empty((N, 4, LANES), x0.dtype)
-        for i in range(LANES):
-            for r in range(13):
-                W[r, i] = x0[r]
-            W[R_U, i], W[R_U + 1, i], W[R_U + 2, i], W[R_U + 3, i] = u_prev[0], u_prev[1], u_prev[2], u_prev[3]
-            W[R_COST, i] = 0.0
         X = np.empty((N + 1 if obstacles else 0, 3, LANES), x0.dtype)  # the positions, for `obstacle_block`
-        if obstacles:
-            for i in range(LANES):
-                X[0, 0, i], X[0, 1, i], X[0, 2, i] = x0[0], x0[1], x0[2]
-        M = np.empty(LANES)  # scratch of `block_share` and `obstacle_block`
+        M = np.empty(LANES)  # scratch of `block_share`, `obstacle_block` and the mixture's sums
         Qa = np.empty((1, Q.shape[1], QCOLS))  # `obstacle_block`'s: the moving obstacles near the block at step j
         E = np.empty(LANES, x0.dtype)  # per lane: the field's clearance at the step's end, the least clearance
         G = np.empty(LANES)  # of the step, its verdict, and the lanes whose end balls leave a gap (the fast
         H = np.empty(LANES, np.bool_)  # path of `cost.obstacle_terms`)
         U = np.empty(LANES, np.int64)
-        # The noise first, in a plain loop: its integer hashing and table reads keep LLVM
-        # from vectorising whatever loop they are in.
-        for i in range(n):
-            k = k0 + i
-            for j in range(N):
-                n0, n1, n2, n3 = normals4(Z, key, k, j, N)
-                D[j, 0, i], D[j, 1, i], D[j, 2, i], D[j, 3, i] = n0, n1, n2, n3
-        i0 = bounds[c] - k0  # the component's first rollout is its mean itself: no noise
-        if 0 <= i0 < n:
-            for j in range(N):
-                D[j, 0, i0], D[j, 1, i0], D[j, 2, i0], D[j, 3, i0] = ZERO, ZERO, ZERO, ZERO
-        for j in range(N):
-            mj = (means[c, j, 0], means[c, j, 1], means[c, j, 2], means[c, j, 3])
-            oj = (means[0, j, 0], means[0, j, 1], means[0, j, 2], means[0, j, 3])
-            bj = (base[j, 0], base[j, 1], base[j, 2], base[j, 3])
-            rj = to_fixed_tuple(ref[j + 1], 13)
-            # the metric as a constant in each loop: a branch on it inside one loop kept eq. 19's
-            # acos in the vectorised loop (called on every lane, then discarded: 20 % at K = 8192)
-            if metric == 0:
-                for i in range(n):
-                    lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 0)
-            else:
-                for i in range(n):
-                    lane_step(Pt, Ct, W, D, i, j, mj, oj, sd, lo4, hi4, bj, rj, dt, 1)
-            if obstacles:
-                for i in range(n):
-                    X[j + 1, 0, i], X[j + 1, 1, i], X[j + 1, 2, i] = W[0, i], W[1, i], W[2, i]
-        if obstacles:  # eq. 22 and the graded term on every step's motion (branchy: out of the lane loop)
-            obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, np.int64(n), consts)
-        if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
-            A = np.zeros(LANES)  # one component's sums, contiguous over lanes (vectorised)
-            for g in range(G1):
-                A[:] = 0.0
-                for j in range(N):
-                    for m in range(4):
-                        if std[m] > 0.0:
-                            d = means[g, j, m] - means[0, j, m]
-                            r = 1.0 / std[m]
-                            for i in range(LANES):
-                                e = (D[j, m, i] - d) * r
-                                A[i] += e * e
-                for i in range(n):
-                    maha[k0 + i, g] = A[i]
-        for i in range(n):
-            k = k0 + i
-            if keep:
-                for j in range(N):
-                    noise[k, j, 0], noise[k, j, 1] = D[j, 0, i], D[j, 1, i]
-                    noise[k, j, 2], noise[k, j, 3] = D[j, 2, i], D[j, 3, i]
-            cst = W[R_COST, i]
-            costs[k] = cst if math.isfinite(cst) else COST_CAP
-        if fused:
-            block_share(costs, maha, la, lam, D, k0, n, M, part[blk])
+        block_rollouts(Pt, Ct, sd, lo4, hi4, consts, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, dt,
+                       key, noise, costs, maha, lam, la, part, W, D, X, M, Qa, E, G, H, U,
+                       np.int64(c), np.int64(k0), np.int64(n), np.int64(metric), obstacles, fused, keep, np.int64(blk))
     if not fused:
         return math.nan
     return combine_blocks(part, delta)
