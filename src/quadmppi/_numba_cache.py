@@ -17,7 +17,7 @@ calls `configure()` first.
 
 Processes that share the cache compile a kernel once between them: `compile_once` takes an
 exclusive lock on a file beside the cache before compiling, and a process that waited for it
-finds the machine code on disk and loads it (the rollout kernel takes 1.5–2 min to compile, and
+finds the machine code on disk and loads it (the rollout kernel takes ~1–2 min to compile, and
 the sweep's worker processes or the test run's two workers would otherwise all compile it).
 
 The process that holds the lock does not compile the kernel itself: a child process compiles
