@@ -169,12 +169,13 @@ def rk4_step(P, x, f, tx, ty, tz, dt):
 
 
 @_jit
-def _clip(v, lo, hi):
+def clip(v, lo, hi):
     """v limited to [lo, hi] (lo ≤ hi; NaN stays NaN), as min(v, hi) then max(·, lo): the same
     value as `lo if v < lo else (hi if v > hi else v)`, but each select has the operand order of
     x86's minps / maxps, so that the vectorised lane loop clips in two instructions; the nested
     form compiled to compares and blends once the block body became a function of its own
-    (`kernels.block_rollouts`), 29 more instructions in the lane loop."""
+    (`kernels.block_rollouts`), 29 more instructions in the lane loop. The one clip of the
+    scalar functions (the kernels' and the guides' too)."""
     v = hi if hi < v else v
     return lo if v < lo else v
 
@@ -195,10 +196,10 @@ def feasible_input(P, wx, wy, wz, f, wdx, wdy, wdz, dt):
     lo = P[P_TMIN]
     hi = P[P_TMAX]
     g = P_GINV
-    t1 = _clip(P[g + 0] * f + P[g + 1] * tdx + P[g + 2] * tdy + P[g + 3] * tdz, lo, hi)
-    t2 = _clip(P[g + 4] * f + P[g + 5] * tdx + P[g + 6] * tdy + P[g + 7] * tdz, lo, hi)
-    t3 = _clip(P[g + 8] * f + P[g + 9] * tdx + P[g + 10] * tdy + P[g + 11] * tdz, lo, hi)
-    t4 = _clip(P[g + 12] * f + P[g + 13] * tdx + P[g + 14] * tdy + P[g + 15] * tdz, lo, hi)
+    t1 = clip(P[g + 0] * f + P[g + 1] * tdx + P[g + 2] * tdy + P[g + 3] * tdz, lo, hi)
+    t2 = clip(P[g + 4] * f + P[g + 5] * tdx + P[g + 6] * tdy + P[g + 7] * tdz, lo, hi)
+    t3 = clip(P[g + 8] * f + P[g + 9] * tdx + P[g + 10] * tdy + P[g + 11] * tdz, lo, hi)
+    t4 = clip(P[g + 12] * f + P[g + 13] * tdx + P[g + 14] * tdy + P[g + 15] * tdz, lo, hi)
     a = P_GAMMA
     fc = P[a + 0] * t1 + P[a + 1] * t2 + P[a + 2] * t3 + P[a + 3] * t4
     tx = P[a + 4] * t1 + P[a + 5] * t2 + P[a + 6] * t3 + P[a + 7] * t4

@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..model.dynamics import P_ETA, P_FEXT, P_G, P_MASS, feasible_input, rk4_step
+from ..model.dynamics import P_ETA, P_FEXT, P_G, P_MASS, clip, feasible_input, rk4_step
 
 GUIDE_SE3, GUIDE_GLOBAL, GUIDE_BRAKE = 0, 1, 2
 GUIDE_NAMES = {"se3": GUIDE_SE3, "global": GUIDE_GLOBAL, "brake": GUIDE_BRAKE}
@@ -43,11 +43,6 @@ KV_BRAKE = 3.0  # 1/s, velocity gain of the braking guide
 MAX_TILT = math.radians(70.0)
 
 _jit = njit(cache=True, inline="always")
-
-
-@_jit
-def _clip(v, lo, hi):
-    return lo if v < lo else (hi if v > hi else v)
 
 
 @_jit
@@ -121,10 +116,10 @@ def guide_sequences(P, x0, policies, ref_state, ref_acc, ref_yaw, guide_state, g
                 a = ref_acc if pol == GUIDE_SE3 else guide_acc
                 u = se3_input(P, x, r[j, 0], r[j, 1], r[j, 2], r[j, 7], r[j, 8], r[j, 9],
                               a[j, 0], a[j, 1], a[j, 2], ref_yaw[j], KP_XY, KV_XY, KP_Z, KV_Z)
-            u0 = _clip(u[0], lo[0], hi[0])
-            u1 = _clip(u[1], lo[1], hi[1])
-            u2 = _clip(u[2], lo[2], hi[2])
-            u3 = _clip(u[3], lo[3], hi[3])
+            u0 = clip(u[0], lo[0], hi[0])
+            u1 = clip(u[1], lo[1], hi[1])
+            u2 = clip(u[2], lo[2], hi[2])
+            u3 = clip(u[3], lo[3], hi[3])
             if not (math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2) and math.isfinite(u3)):
                 u0, u1, u2, u3 = 0.5 * (lo[0] + hi[0]), 0.0, 0.0, 0.0
             out[g, j, 0], out[g, j, 1], out[g, j, 2], out[g, j, 3] = u0, u1, u2, u3

@@ -9,7 +9,7 @@ from numba import njit, prange
 from numba.core.compiler import Compiler
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from ..model.dynamics import P_SIZE, ZERO, feasible_input, rk4_step
+from ..model.dynamics import P_SIZE, ZERO, clip, feasible_input, rk4_step
 from ..world.collision import META_RADIUS, obstacle_count
 from ..world.field import (FM_ERR, FM_RADIUS, field_box_bound, field_sd_clamped, field_sd_nearest,
                            field_segment_sampled, sample_spacing)
@@ -49,14 +49,6 @@ class NoAliasCompiler(Compiler):
 
 
 @njit(cache=True, inline="always")
-def _clip(v, lo, hi):
-    """v limited to [lo, hi] (lo ≤ hi; NaN stays NaN): min, then max, each select one vminps /
-    vmaxps in the vectorised lane loop (`dynamics._clip`)."""
-    v = hi if hi < v else v
-    return lo if v < lo else v
-
-
-@njit(cache=True, inline="always")
 def component_of(bounds, k):
     """The sampling component c of rollout k: bounds[c] <= k < bounds[c + 1] (see `rollout_costs`)."""
     c = 0
@@ -86,10 +78,10 @@ def rollout_one(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, lo,
         maha[k, g] = 0.0
     for j in range(N):
         n0, n1, n2, n3 = normals4(Z, key, k, j, N)
-        u0 = _clip(means[c, j, 0] + std[0] * n0 * z, lo[0], hi[0])
-        u1 = _clip(means[c, j, 1] + std[1] * n1 * z, lo[1], hi[1])
-        u2 = _clip(means[c, j, 2] + std[2] * n2 * z, lo[2], hi[2])
-        u3 = _clip(means[c, j, 3] + std[3] * n3 * z, lo[3], hi[3])
+        u0 = clip(means[c, j, 0] + std[0] * n0 * z, lo[0], hi[0])
+        u1 = clip(means[c, j, 1] + std[1] * n1 * z, lo[1], hi[1])
+        u2 = clip(means[c, j, 2] + std[2] * n2 * z, lo[2], hi[2])
+        u3 = clip(means[c, j, 3] + std[3] * n3 * z, lo[3], hi[3])
         noise[k, j, 0] = u0 - means[0, j, 0]
         noise[k, j, 1] = u1 - means[0, j, 1]
         noise[k, j, 2] = u2 - means[0, j, 2]
@@ -155,10 +147,10 @@ def lane_step(P, C, W, D, i, j, m, o, sd, lo, hi, b, r, dt, metric):
     """Step j of lane i in `rollout_costs`'s lane loop (the state in W[:, i], the noise in D[j, :, i]):
     u = clip(m + σ n, lo, hi), D ← u − o (the nominal), made feasible (eqs. 8–15), one RK4 step,
     and the tracking (eq. 18, quaternion metric `metric`) and input costs added to W[R_COST, i]."""
-    u0 = _clip(m[0] + sd[0] * D[j, 0, i], lo[0], hi[0])
-    u1 = _clip(m[1] + sd[1] * D[j, 1, i], lo[1], hi[1])
-    u2 = _clip(m[2] + sd[2] * D[j, 2, i], lo[2], hi[2])
-    u3 = _clip(m[3] + sd[3] * D[j, 3, i], lo[3], hi[3])
+    u0 = clip(m[0] + sd[0] * D[j, 0, i], lo[0], hi[0])
+    u1 = clip(m[1] + sd[1] * D[j, 1, i], lo[1], hi[1])
+    u2 = clip(m[2] + sd[2] * D[j, 2, i], lo[2], hi[2])
+    u3 = clip(m[3] + sd[3] * D[j, 3, i], lo[3], hi[3])
     D[j, 0, i] = u0 - o[0]
     D[j, 1, i] = u1 - o[1]
     D[j, 2, i] = u2 - o[2]
@@ -339,7 +331,7 @@ def block_rollouts(Pt, Ct, sd, lo4, hi4, consts, C, S, F, Q, Z, x0, means, bound
             for i in range(n):
                 X[j + 1, 0, i], X[j + 1, 1, i], X[j + 1, 2, i] = W[0, i], W[1, i], W[2, i]
     if obstacles:  # eq. 22 and the graded term on every step's motion (branchy: out of the lane loop)
-        obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, np.int64(n), consts)
+        obstacle_block(C, S, F, Q, X, W, Qa, E, G, H, M, U, n, consts)  # (n: int64 already)
     if G1 > 1:  # ‖u − means[g]‖²_Σ⁻¹ from the stored u − nominal: u − means[g] = D − (means[g] − means[0])
         A = M  # one component's sums, contiguous over lanes (vectorised); M is scratch here
         for g in range(G1):
