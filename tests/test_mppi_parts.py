@@ -6,7 +6,7 @@ import pytest
 
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.cost import quat_distance
-from quadmppi.mppi.kernels import weighted_update
+from quadmppi.mppi.kernels import EXP_MIN, exp_parts, weighted_update
 from quadmppi.mppi.noise import NORMALS, iteration_key, normals4
 
 
@@ -56,6 +56,19 @@ def test_weights_sum_to_one_and_stay_finite(lam):
     if lam == 1e-4:  # best-of-K: all weight on the cheapest rollout
         assert w[np.argmin(costs)] == pytest.approx(1.0)
         np.testing.assert_allclose(delta, noise[np.argmin(costs)])
+
+
+def test_exp_parts_is_exp_on_its_domain():
+    """`exp_parts` (the fused update's weights): 2^m e^r = e^x for EXP_MIN < x ≤ 0, to the 3e-14
+    its docstring states (1e-15 near 0, where the weights that matter lie), 1 exactly at 0,
+    and m the integer nearest x / ln 2 (|r| ≤ ln 2 / 2 keeps the Taylor polynomial accurate)."""
+    xs = np.concatenate([-np.geomspace(1e-300, -EXP_MIN * (1 - 1e-12), 20000), -np.linspace(0.0, 40.0, 4001)])
+    for x in xs:
+        p, m = exp_parts(float(x))
+        assert m == math.floor(x / math.log(2.0) + 0.5) and 0.7 <= p <= 1.42
+        want = math.exp(x)
+        assert abs(math.ldexp(p, int(m)) - want) <= (1e-15 if x > -20.0 else 3e-14) * want
+    assert exp_parts(0.0) == (1.0, 0.0)
 
 
 def test_weights_uniform_for_equal_costs():

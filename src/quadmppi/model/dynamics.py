@@ -56,11 +56,10 @@ def rotate_ez(qw, qx, qy, qz):
 
 @_jit
 def gyroscopic(P, wx, wy, wz):
-    """ω × Jω."""
-    jx = P[P_JX] * wx
-    jy = P[P_JY] * wy
-    jz = P[P_JZ] * wz
-    return (wy * jz - wz * jy, wz * jx - wx * jz, wx * jy - wy * jx)
+    """ω × Jω = ((J_z − J_y) ω_y ω_z, (J_x − J_z) ω_z ω_x, (J_y − J_x) ω_x ω_y) for the diagonal J
+    of P: two products a component instead of three (the J differences are loop-invariant in the
+    kernels' lane loop, which runs this five times a step; docs/decisions.md, "Test run")."""
+    return ((P[P_JZ] - P[P_JY]) * (wy * wz), (P[P_JX] - P[P_JZ]) * (wz * wx), (P[P_JY] - P[P_JX]) * (wx * wy))
 
 
 @_jit

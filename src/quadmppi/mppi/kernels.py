@@ -355,7 +355,7 @@ def block_rollouts(Pt, Ct, sd, lo4, hi4, consts, C, S, F, Q, Z, x0, means, bound
         cst = W[R_COST, i]
         costs[k] = cst if math.isfinite(cst) else COST_CAP
     if fused:
-        block_share(costs, maha, la, lam, D, k0, n, M, part[blk])
+        block_share(costs, maha, la, lam, D, k0, n, M, U, part[blk])
 
 
 @njit(cache=True, parallel=True, nogil=True, fastmath=FAST, error_model="numpy")
@@ -429,8 +429,11 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     spacing = C[C_SPACING] if C[C_SPACING] > 0.0 else sample_spacing(F, -1.0)  # as `cost.obstacle_terms`
     c0 = end_clearance(C, S, F, x0[0], x0[1], x0[2])  # the field at x0, every lane's first clearance
     consts = (use_field, refine, broad, r_field, near, cut_static, cut_moving, r_body, err, spacing, c0)
-    # the blocks of each component: component c has ceil(size_c / LANES) of them
-    first = np.zeros(G1 + 1, np.int64)
+    # the blocks of each component: component c has ceil(size_c / LANES) of them (np.empty: with
+    # parallel=True Numba makes np.zeros a parallel loop of its own, a second launch of the
+    # threads: 2.5 µs a call on the 2-core VM of benchmarks/RESULTS.md)
+    first = np.empty(G1 + 1, np.int64)
+    first[0] = 0
     for c in range(G1):
         first[c + 1] = first[c] + (bounds[c + 1] - bounds[c] + LANES - 1) // LANES
     fused = lam > 0.0
@@ -450,7 +453,7 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
         E = np.empty(LANES, x0.dtype)  # per lane: the field's clearance at the step's end, the least clearance
         G = np.empty(LANES)  # of the step, its verdict, and the lanes whose end balls leave a gap (the fast
         H = np.empty(LANES, np.bool_)  # path of `cost.obstacle_terms`)
-        U = np.empty(LANES, np.int64)
+        U = np.empty(LANES, np.int64)  # `obstacle_block`'s, then `block_share`'s
         block_rollouts(Pt, Ct, sd, lo4, hi4, consts, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, dt,
                        key, noise, costs, maha, lam, la, part, W, D, X, M, Qa, E, G, H, U,
                        np.int64(c), np.int64(k0), np.int64(n), np.int64(metric), obstacles, fused, keep, np.int64(blk))
@@ -459,19 +462,62 @@ def rollout_costs(P, C, S, F, Q, Z, x0, means, bounds, base, u_prev, ref, std, l
     return combine_blocks(part, delta)
 
 
+EXP_MIN = -708.0  # `exp_parts`' domain ends here: e^x below it (< 3.3e-308) is taken as 0
+_LOG2E = 1.4426950408889634
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10  # ln 2 in two parts (Cody–Waite)
+
+
 @njit(cache=True, inline="always")
-def block_share(costs, maha, la, lam, D, k0, n, Y, out):
+def exp_parts(x):
+    """e^x = 2^m · e^r for EXP_MIN < x ≤ 0: (e^r, m), with m = round(x / ln 2) (a float) and r = x − m ln 2
+    (|r| ≤ ln 2 / 2), e^r by its Taylor polynomial to r¹³/13! (truncation < 4e-18 relative).
+    Branch-free and without a libm call, so that a loop of it vectorises (`block_share`; the
+    caller scales by 2^m from its bits, as `math.ldexp`, a call per number, would). Within 3e-14
+    relative of `math.exp` over the domain (1e-15 for x > −20), fast math included."""
+    m = np.floor(x * _LOG2E + 0.5)  # (a float: math.floor's int64 would not vectorise on AVX2)
+    r = (x - m * _LN2_HI) - m * _LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    return p * r + 1.0, m
+
+
+@njit(cache=True, inline="always")
+def block_share(costs, maha, la, lam, D, k0, n, Y, B, out):
     """One block's share of eqs. 4–5 (`rollout_costs`): out = (z_b, s_b, q_b, d_b (N·4)) over its
-    rollouts k0 … k0 + n − 1, whose noise is D (N, 4, lanes); Y (lanes) is scratch."""
+    rollouts k0 … k0 + n − 1, whose noise is D (N, 4, lanes); Y (lanes, float64) and B (lanes,
+    int64) are scratch. The weights e^(z_k − z_b) are `exp_parts`' (z_k − z_b < EXP_MIN: 0), in
+    loops that vectorise: 64 calls of libm's exp were a third of this share (0.4 of ~1 µs a block)."""
+    rl = 1.0 / lam
+    if la.shape[0] > 0:
+        for i in range(n):
+            Y[i] = -costs[k0 + i] * rl - rollout_shift(maha, la, k0 + i)
+    else:
+        for i in range(n):
+            Y[i] = -costs[k0 + i] * rl
     zb = -math.inf
     for i in range(n):
-        k = k0 + i
-        z = -costs[k] / lam - (rollout_shift(maha, la, k) if la.shape[0] > 0 else 0.0)
-        Y[i] = z
-        zb = z if z > zb else zb
+        zb = max(zb, Y[i])
+    # a block whose z are all −∞ (a λ so small that −COST_CAP/λ overflows) has no weight: NaN − NaN
+    for i in range(n):  # is not > EXP_MIN either
+        x = Y[i] - zb
+        p, m = exp_parts(x if x > EXP_MIN else EXP_MIN)
+        Y[i] = p if x > EXP_MIN else 0.0
+        B[i] = (np.int64(np.int32(m)) + 1023) << 52  # the bits of the double 2^m (−1022 ≤ m ≤ 0)
+    scale = B.view(np.float64)
     s = q = 0.0
-    for i in range(n):  # a block whose z are all −∞ (a λ so small that −COST_CAP/λ overflows) has no weight
-        w = math.exp(Y[i] - zb) if Y[i] > -math.inf else 0.0
+    for i in range(n):
+        w = Y[i] * scale[i]
         Y[i] = w
         s += w
         q += w * w
