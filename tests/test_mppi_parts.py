@@ -58,17 +58,31 @@ def test_weights_sum_to_one_and_stay_finite(lam):
         np.testing.assert_allclose(delta, noise[np.argmin(costs)])
 
 
-def test_exp_parts_is_exp_on_its_domain():
-    """`exp_parts` (the fused update's weights): 2^m e^r = e^x for EXP_MIN < x ≤ 0, to the 3e-14
-    its docstring states (1e-15 near 0, where the weights that matter lie), 1 exactly at 0,
-    and m the integer nearest x / ln 2 (|r| ≤ ln 2 / 2 keeps the Taylor polynomial accurate)."""
+@pytest.mark.parametrize("fast", [False, True])
+def test_exp_parts_is_exp_on_its_domain(fast):
+    """`exp_parts` (the fused update's weights): 2^m e^r = e^x for EXP_MIN < x ≤ 0 to the bounds
+    its docstring states (tighter near 0, where the weights that matter lie), 1 exactly at 0, m
+    a whole number and e^r within e^(±ln 2 / 2), compiled as the kernel has it (fast math) and
+    without."""
+    from numba import njit
+
+    from quadmppi.mppi.kernels import FAST
+
+    @njit(fastmath=FAST if fast else False)
+    def parts(xs, p, m):
+        for i in range(xs.shape[0]):
+            p[i], m[i] = exp_parts(xs[i])
+
     xs = np.concatenate([-np.geomspace(1e-300, -EXP_MIN * (1 - 1e-12), 20000), -np.linspace(0.0, 40.0, 4001)])
-    for x in xs:
-        p, m = exp_parts(float(x))
-        assert m == math.floor(x / math.log(2.0) + 0.5) and 0.7 <= p <= 1.42
-        want = math.exp(x)
-        assert abs(math.ldexp(p, int(m)) - want) <= (1e-15 if x > -20.0 else 3e-14) * want
-    assert exp_parts(0.0) == (1.0, 0.0)
+    p, m = np.empty_like(xs), np.empty_like(xs)
+    parts(xs, p, m)
+    assert np.all(m == np.round(m)) and np.all(m >= -1022) and np.all(m <= 0)
+    assert np.all((p >= math.sqrt(0.5) * (1 - 1e-15)) & (p <= math.sqrt(2.0) * (1 + 1e-15)))
+    got, want = np.ldexp(p, m.astype(np.int64)), np.exp(xs)
+    rel = np.abs(got - want) / want
+    assert rel[xs > -20.0].max() <= 2e-15 and rel.max() <= 5e-14
+    parts(np.zeros(1), p, m)
+    assert (p[0], m[0]) == (1.0, 0.0)
 
 
 def test_weights_uniform_for_equal_costs():

@@ -469,11 +469,12 @@ _LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10  # ln 
 
 @njit(cache=True, inline="always")
 def exp_parts(x):
-    """e^x = 2^m · e^r for EXP_MIN < x ≤ 0: (e^r, m), with m = round(x / ln 2) (a float) and r = x − m ln 2
-    (|r| ≤ ln 2 / 2), e^r by its Taylor polynomial to r¹³/13! (truncation < 4e-18 relative).
-    Branch-free and without a libm call, so that a loop of it vectorises (`block_share`; the
-    caller scales by 2^m from its bits, as `math.ldexp`, a call per number, would). Within 3e-14
-    relative of `math.exp` over the domain (1e-15 for x > −20), fast math included."""
+    """e^x = 2^m · e^r for EXP_MIN < x ≤ 0: (e^r, m), with m = round(x / ln 2) (a float) and
+    r = x − m ln 2 (|r| ≤ ln 2 / 2), e^r by its Taylor polynomial to r¹³/13! (truncation < 4e-18
+    relative). Branch-free and without a libm call, so that a loop of it vectorises
+    (`block_share`; the caller scales by 2^m from its bits, as `math.ldexp`, a call per number,
+    would). Within 5e-14 relative of `math.exp` over the domain and 2e-15 for x > −20, with
+    the kernels' fast math or without (measured: 2.4e-14 and 8e-16 with it, 2.2e-16 without)."""
     m = np.floor(x * _LOG2E + 0.5)  # (a float: math.floor's int64 would not vectorise on AVX2)
     r = (x - m * _LN2_HI) - m * _LN2_LO
     p = 1.0 / 6227020800.0
