@@ -3,10 +3,11 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 
 from quadmppi.mppi.config import MPPIConfig
 from quadmppi.mppi.cost import quat_distance
-from quadmppi.mppi.kernels import EXP_MIN, exp_parts, weighted_update
+from quadmppi.mppi.kernels import EXP_MIN, FAST, exp_parts, weighted_update
 from quadmppi.mppi.noise import NORMALS, iteration_key, normals4
 
 
@@ -64,10 +65,6 @@ def test_exp_parts_is_exp_on_its_domain(fast):
     its docstring states (tighter near 0, where the weights that matter lie), 1 exactly at 0, m
     a whole number and e^r within e^(±ln 2 / 2), compiled as the kernel has it (fast math) and
     without."""
-    from numba import njit
-
-    from quadmppi.mppi.kernels import FAST
-
     @njit(fastmath=FAST if fast else False)
     def parts(xs, p, m):
         for i in range(xs.shape[0]):
