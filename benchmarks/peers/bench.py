@@ -170,6 +170,21 @@ def verdicts(rows: list[dict]) -> list[dict]:
     return out
 
 
+def lead_ms() -> float:
+    """The untimed lead-in of every block [ms] (`common.LEAD_S`)."""
+    from common import LEAD_S
+
+    return LEAD_S * 1e3
+
+
+def lead_in(ms: float | None) -> str:
+    """How every block starts, in results.md (results.json from before the lead-in: one iteration)."""
+    if ms is None:
+        return "each after one untimed iteration (so both see the same load)"
+    return (f"each after untimed iterations, at least one and for at least {ms:.0f} ms (so both see the same "
+            f"load, and no timing includes the other library's threads still spinning)")
+
+
 def qm_precision() -> str:
     """The rollout kernel precision of `MPPIConfig()` (what the quadmppi rows ran)."""
     try:
@@ -187,14 +202,16 @@ def write_whole(path: Path, text: str) -> None:
 
 
 def git_state() -> dict:
-    """The checkout quadmppi was timed from: HEAD and the source files changed on top of it."""
+    """The checkout quadmppi was timed from: HEAD and the files changed on top of it, of quadmppi's
+    source and of this benchmark (its results excepted)."""
     def git(*a):
         p = subprocess.run(["git", *a], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         return p.stdout if p.returncode == 0 else None
 
-    head, status = git("rev-parse", "HEAD"), git("status", "--porcelain", "--", "src")
+    head, status = git("rev-parse", "HEAD"), git("status", "--porcelain", "--", "src", "benchmarks/peers")
+    changed = [line[3:] for line in status.splitlines() if line.strip()] if status else []
     return {"head": head.strip() if head else None,
-            "src_changes": [line[3:] for line in status.splitlines() if line.strip()] if status else []}
+            "src_changes": [f for f in changed if not f.startswith("benchmarks/peers/results.")]}
 
 
 def render(result: dict) -> str:
@@ -209,7 +226,7 @@ def render(result: dict) -> str:
           f"{load0[0]:.2f} at start, {load1[0]:.2f} at end). {src}"
           f"Each row: a peer and quadmppi's `MPPIController.step` in one process, {result['warmup']} warm-up "
           f"iterations each, then the same {result['iters']} (t, state) pairs in alternating blocks of 10, "
-          f"each after one untimed iteration (so both see the same load); an iteration includes sampling "
+          f"{lead_in(result.get('lead_ms'))}; an iteration includes sampling "
           f"the reference window. torch with {result['threads']} threads; trajectory `circle`; quadmppi "
           f"`MPPIConfig()` with K, N set (dt = 0.05 s), its {qm_precision()} rollout kernel (float64 host).", ""]
     md += table(result["rows"]) + [""]
@@ -270,7 +287,7 @@ def driver(args) -> int:
         "machine": {"cpu": cpu_name(), "cores": os.cpu_count(), "loadavg_start": load0,
                     "loadavg_end": os.getloadavg()},
         "trajectory": "circle",
-        "iters": args.iters, "warmup": args.warmup, "threads": args.threads,
+        "iters": args.iters, "warmup": args.warmup, "threads": args.threads, "lead_ms": lead_ms(),
         "parts": [{k: v for k, v in p.items() if k != "rows"} for p in parts],
         "install_or_run_problems": problems,
         "rows": rows,

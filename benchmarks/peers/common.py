@@ -19,6 +19,7 @@ import quadmppi as qm
 from problem import Problem
 
 TRAJECTORY = "circle"
+LEAD_S = 0.010  # the untimed lead-in of every block [s] (`time_paired`)
 
 
 def vehicle_config(K: int, N: int):
@@ -68,7 +69,8 @@ def time_paired(make_peer, K: int, N: int, iters: int, warmup: int, block: int =
     `step(t, state, trajectory) -> u (4,)`. Both controllers are warmed up (`warmup`
     iterations each: compilation, caches), then run the same `iters` (t, state) pairs,
     `block` iterations of one, then `block` of the other, so that both see the same load
-    on a shared machine; each block starts with one untimed iteration. Returns the peer's median/p99/mean/min [ms] and quadmppi's as
+    on a shared machine; each block starts with untimed iterations (at least one, for at
+    least LEAD_S). Returns the peer's median/p99/mean/min [ms] and quadmppi's as
     `baseline_*`.
     """
     veh, cfg = vehicle_config(K, N)
@@ -82,9 +84,14 @@ def time_paired(make_peer, K: int, N: int, iters: int, warmup: int, block: int =
             step(float(ts[i]), xs[i], traj)
     for b0 in range(0, iters, block):
         for name, step in steps.items():
-            # One untimed iteration first (on the block's first pair), so that no timing
-            # includes waking this library's threads after the other one ran.
+            # Untimed iterations first (on the block's first pair), at least one and for at
+            # least LEAD_S: no timing includes waking this library's threads, nor the other
+            # library's threads still spinning on the cores after its block (XLA's Eigen pool
+            # stays runnable for milliseconds: benchmarks/peers/README.md).
+            t_lead = time.perf_counter()
             step(float(ts[warmup + b0]), xs[warmup + b0], traj)
+            while time.perf_counter() - t_lead < LEAD_S:
+                step(float(ts[warmup + b0]), xs[warmup + b0], traj)
             for i in range(b0, min(b0 + block, iters)):
                 t0 = time.perf_counter()
                 u = step(float(ts[warmup + i]), xs[warmup + i], traj)
