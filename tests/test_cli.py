@@ -291,6 +291,15 @@ def test_baseline_through_a_scene_notes_it_ignores_obstacles_and_draws_them(tmp_
     assert drawn == ["pillar"] and (out / "pillar_line_path.png").exists()
 
 
+@pytest.mark.parametrize("trajectory, noted", [("eight", True), ("circle", False)])
+def test_fly_through_a_scene_laid_out_for_another_reference_says_so(trajectory, noted, capsys):
+    # swinging names circle: a note for another reference, none for its own
+    assert main(["fly", trajectory, "--controller", "se3", "--loops", "1", "--scene", "swinging", "--no-progress"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "laid out for" in line]
+    assert err == ([f"quadmppi: note: scene 'swinging' is laid out for trajectory 'circle'; flying '{trajectory}' "
+                    "through it"] if noted else [])
+
+
 def test_fly_over_the_control_period_warns_and_says_so_in_the_json(tmp_path, capsys, monkeypatch):
     import numpy as np
 

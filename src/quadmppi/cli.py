@@ -633,6 +633,13 @@ def _feasibility(traj, vehicle, strict: bool):
     return f
 
 
+def _scene_laid_out_for(scene, traj) -> None:
+    """A note when the scene names another reference than the one flown through it (allowed: a
+    scene only records the name it was laid out for, docs/scenes.md)."""
+    if scene.trajectory is not None and scene.trajectory != traj.name:
+        _note(f"scene {scene.name!r} is laid out for trajectory {scene.trajectory!r}; flying {traj.name!r} through it")
+
+
 def cmd_fly(args) -> int:
     import warnings
 
@@ -648,6 +655,7 @@ def cmd_fly(args) -> int:
 
         scene = load_scene(args.scene)
         check_start(traj, scene)  # before the controller is built (MPPI compiles and warms up)
+        _scene_laid_out_for(scene, traj)
     fault, plant = (None, None) if args.fault is None else _fault(args.fault)
     feasible = _feasibility(traj, plant.vehicle if plant is not None else None, args.strict)
     with _CompilingNote():
@@ -812,6 +820,7 @@ def cmd_px4(args) -> int:
         from .world import load_scene
 
         scene = load_scene(args.scene)
+        _scene_laid_out_for(scene, traj)
     if not (math.isfinite(args.stale_after) and args.stale_after > 0):
         raise ValueError(f"--stale-after {args.stale_after}: must be a number > 0 ms")
     if not (math.isfinite(args.timeout) and args.timeout > 0):
